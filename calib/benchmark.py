@@ -59,6 +59,10 @@ class Protocol:
     delta_glis: float
     rbf_epsilon: float
     n_initial: int = 6
+    initial: str = "data"
+    """Meta-GLIS's initial latent design (see calib.calibrate.latent_design)."""
+    transform: str = "log"
+    """What every GLIS interpolates (see calib.optim.GLISSettings.transform)."""
     glis_n_initial: int | None = None
     """Initial design of GLIS in x (None: 2 n, as in GLIS); the warm start counts as one of them."""
     seed: int = 0
@@ -78,7 +82,7 @@ ROSENBROCK_PAPER = Protocol(
     train_plants=500, train_optimizer="de", train_budget=200_000, keep=1000,
     latent_dim=3, lam=0.9, epochs=3000,
     test_plants=100, budget=100, glis_budget=100, reference="de", reference_budget=200_000,
-    methods=("glis", "stored", "cmaes"), latent_searches=("nelder-mead=pca", "floor=pca", "floor=autoencoder"),
+    methods=("meta-glis-lhs", "glis", "stored", "cmaes"), latent_searches=("nelder-mead=pca", "floor=pca", "floor=autoencoder"),
     bound_plants=1000, delta_glis=0.1, rbf_epsilon=1.0,
 )
 
@@ -92,7 +96,7 @@ CURVED = Protocol(
     train_plants=200, train_optimizer="de", train_budget=40_000, keep=200,
     latent_dim=3, lam=0.9, epochs=3000,
     test_plants=50, budget=100, glis_budget=100, reference="de", reference_budget=40_000,
-    methods=("glis", "stored", "cmaes"), latent_searches=("meta-glis=pca", "floor=pca", "floor=autoencoder"),
+    methods=("meta-glis-lhs", "glis", "stored", "cmaes"), latent_searches=("meta-glis=pca", "floor=pca", "floor=autoencoder"),
     bound_plants=0, delta_glis=0.1, rbf_epsilon=1.0,
 )
 
@@ -106,7 +110,7 @@ CARTPOLE_MEDIUM = Protocol(
     train_plants=24, train_optimizer="glis", train_budget=100, keep=100,
     latent_dim=3, lam=0.5, epochs=3000,
     test_plants=12, budget=30, glis_budget=30, reference="glis", reference_budget=30,
-    methods=("glis-warm", "nearest", "stored", "cmaes"),
+    methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
     latent_searches=("meta-glis=linear", "meta-glis=pca"),
     # With 30 experiments, GLIS's default design of 2 n = 28 points would leave it two proposals.
     bound_plants=0, delta_glis=0.5, rbf_epsilon=0.5, budgets=(10, 20, 30), outside_plants=6, glis_n_initial=10,
@@ -178,7 +182,8 @@ def run_protocol(
     base = ValidationSettings(
         plants=p.test_plants, seed=p.seed + 1000, alpha=p.alpha, delta=p.delta, budget=p.budget,
         glis_budget=p.glis_budget, reference=p.reference, reference_budget=p.reference_budget,
-        methods=("meta-glis",) + tuple(p.methods), n_initial=p.n_initial, glis_n_initial=p.glis_n_initial,
+        methods=("meta-glis",) + tuple(p.methods), n_initial=p.n_initial, initial=p.initial, transform=p.transform,
+        glis_n_initial=p.glis_n_initial,
         delta_glis=p.delta_glis,
         rbf_epsilon=p.rbf_epsilon, extra_models=tuple(extra), require_bound=False,
     )
@@ -186,7 +191,7 @@ def run_protocol(
     table = results_table(out / "test", p.budgets)
     if p.bound_plants:
         log(f"[4/4] bound of Theorem 1 on m = {p.bound_plants} further plants")
-        bound_settings = replace(base, plants=p.bound_plants, seed=p.seed + 2000, methods=("meta-glis", "glis"),
+        bound_settings = replace(base, plants=p.bound_plants, seed=p.seed + 2000, methods=("meta-glis", "meta-glis-lhs", "glis"),
                                  extra_models=(), require_bound=True)
         validate(ae, out / "bound", bound_settings, workers=workers)
     if p.outside_plants:

@@ -21,6 +21,7 @@ from calib.history import best_row, drive
 from calib.manifest import write_json, write_manifest
 from calib.problems.base import Family
 from calib.space import Space
+from calib.stored import StoredOptima
 
 
 @dataclass(frozen=True)
@@ -30,11 +31,21 @@ class MetaGLISSettings:
     budget: int = 30
     """Number of experiments (evaluations of f) on the new plant."""
     n_initial: int = 6
-    """Initial latent points from a maximin Latin hypercube (the paper uses 6)."""
+    """Initial latent points (the paper uses 6)."""
+    initial: str = "data"
+    """Where the initial latent points come from: 'lhs' a maximin Latin hypercube of [0, 1]^n_z
+    (the paper); 'data' the encodings of representative training optima (k-means medoids of each
+    training plant's best point; needs the meta-dataset); 'nearest' the encodings of the best
+    points of the training plants nearest in theta (needs the dataset and the plant's theta)."""
     delta: float = 0.5
     """IDW exploration weight of GLIS (REFERENCE.md: 0.5 for the MPC, 0.1 for Rosenbrock)."""
     rbf_epsilon: float = 0.5
     """RBF shape parameter in scaled units."""
+    transform: str = "log"
+    """Values the GLIS surrogate interpolates: 'log' (log(f - min f + tau), see
+    ``GLISSettings.transform``) or 'none' (f itself, as in the paper)."""
+    log_offset: float = 0.1
+    """tau of the 'log' transform as a fraction of (median f - min f)."""
     seed: int = 0
     """Seed of the initial design and the acquisition search."""
 
@@ -43,12 +54,63 @@ class MetaGLISSettings:
             raise ConfigError(f"budget must be >= 1, got {self.budget}")
         if not 1 <= self.n_initial <= self.budget:
             raise ConfigError(f"n_initial must lie in [1, budget={self.budget}], got {self.n_initial}")
+        if self.initial not in INITIAL_DESIGNS:
+            raise ConfigError(f"initial must be one of {list(INITIAL_DESIGNS)}, got {self.initial!r}")
+
+
+INITIAL_DESIGNS = ("lhs", "data", "nearest")
+
+
+def latent_design(embedding: Any, stored: StoredOptima, n: int, how: str, seed: int,
+                  theta: np.ndarray | None = None) -> np.ndarray | None:
+    """The initial latent points of Meta-GLIS (None for the Latin hypercube).
+
+    The training optima are where the decoder is accurate and where good controllers were
+    found, so they make a better start than a design spread over the whole latent box, most of
+    which decodes to points no training plant liked. 'data' needs no theta: k-means over the
+    encoded best point of every training plant, each cluster represented by its medoid (a real
+    encoded optimum), the largest cluster first. 'nearest' takes the n training plants nearest
+    to ``theta``. Points are distinct; GLIS fills any shortfall from its Latin hypercube.
+    """
+    if how == "lhs":
+        return None
+    if stored.plants == 0:
+        raise ConfigError(f"initial design {how!r} needs the training meta-dataset (the model names none; pass it)")
+    if how == "nearest" and (theta is None or stored.theta_space is None):
+        raise ConfigError("initial design 'nearest' needs the plant's theta and the training plants' thetas")
+    Z = np.clip(np.asarray(embedding.encode(stored.best_x[0]), dtype=float), 0.0, 1.0)
+    if how == "nearest":
+        Z = Z[stored.plant_order(theta)]
+    else:
+        Z = _medoids(Z, n, seed)
+    _, first = np.unique(np.round(Z, 12), axis=0, return_index=True)
+    return Z[np.sort(first)][:n]
+
+
+def _medoids(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
+    from scipy.cluster.vq import kmeans2
+
+    if len(Z) <= k:
+        return Z
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an empty cluster only means fewer representatives
+        centres, labels = kmeans2(Z, k, seed=np.random.default_rng(seed), minit="++")
+    sizes = np.bincount(labels, minlength=k)
+    out = []
+    for j in np.argsort(-sizes, kind="stable"):
+        members = Z[labels == j]
+        if len(members):
+            out.append(members[np.argmin(((members - centres[j]) ** 2).sum(axis=1))])
+    return np.asarray(out)
 
 
 class MetaGLIS:
     """Ask/tell GLIS in the latent space of ``embedding``, returning decoded points x."""
 
-    def __init__(self, embedding: Any, settings: MetaGLISSettings = MetaGLISSettings(), **glis_options: Any):
+    def __init__(self, embedding: Any, settings: MetaGLISSettings = MetaGLISSettings(), z0: np.ndarray | None = None,
+                 **glis_options: Any):
+        """``z0``: the first latent points to evaluate (see :func:`latent_design`); GLIS completes
+        the initial design to ``settings.n_initial`` points with its Latin hypercube."""
         from calib.optim import make_optimizer
 
         self.embedding = embedding
@@ -59,9 +121,12 @@ class MetaGLIS:
             np.zeros(nz),
             np.ones(nz),
             seed=settings.seed,
+            x0=None if z0 is None else np.asarray(z0, dtype=float)[: settings.n_initial],
             n_initial=settings.n_initial,
             delta=settings.delta,
             eps=settings.rbf_epsilon,
+            transform=settings.transform,
+            log_offset=settings.log_offset,
             **glis_options,
         )
         self._pending: deque[np.ndarray] = deque()
@@ -134,8 +199,12 @@ def calibrate(
     *,
     experiment_seed: int = 0,
     method: str = "meta-glis",
+    stored: StoredOptima | None = None,
 ) -> CalibrationResult:
-    """Run Meta-GLIS on plant ``theta`` of ``family`` and return the full history."""
+    """Run Meta-GLIS on plant ``theta`` of ``family`` and return the full history.
+
+    ``stored``: the training optima, needed by the 'data' and 'nearest' initial designs.
+    """
     theta = family.theta_space.check(theta, "theta")
     if int(embedding.latent_dim) < 1:
         raise ConfigError("the embedding has no latent dimensions")
@@ -145,7 +214,10 @@ def calibrate(
             f"the model was trained on variables {names[:4]}... but the problem has {family.x_space.names[:4]}..."
         )
     warn_if_outside(embedding, theta)
-    opt = MetaGLIS(embedding, settings)
+    if stored is None:
+        stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
+    z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
+    opt = MetaGLIS(embedding, settings, z0=z0)
     history = drive(opt, family, theta, settings.budget, seed=experiment_seed, method=method, latent=opt)
     best = best_row(history)
     zcols = [c for c in history.columns if c.startswith("z.")]

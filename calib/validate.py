@@ -30,6 +30,7 @@ from calib.manifest import read_manifest, write_json, write_manifest
 from calib.problems import cached_family
 from calib.problems.base import Family
 from calib.space import Space, fingerprint
+from calib.stored import StoredOptima, load_stored
 
 LATENT_PREFIX = "meta-glis"
 
@@ -58,6 +59,11 @@ class ValidationSettings:
     """Methods besides the reference; see :data:`METHODS`."""
     n_initial: int = 6
     """Initial latent points of Meta-GLIS (the paper's 6)."""
+    initial: str = "data"
+    """Meta-GLIS's initial design: 'data', 'nearest' or 'lhs' (see MetaGLISSettings.initial);
+    the method 'meta-glis-lhs' is the paper's Meta-GLIS (Latin hypercube, untransformed f)."""
+    transform: str = "log"
+    """What every GLIS here (in x and in z) interpolates: 'log' or 'none' (see GLISSettings)."""
     glis_n_initial: int | None = None
     """Initial design of GLIS in x, warm start included (None: GLIS's default 2 n)."""
     delta_glis: float = 0.1
@@ -82,6 +88,12 @@ class ValidationSettings:
             raise ConfigError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
         if self.reference in self.methods:
             raise ConfigError(f"{self.reference!r} is the reference already; do not list it among the methods")
+        from calib.calibrate import INITIAL_DESIGNS
+
+        if self.initial not in INITIAL_DESIGNS:
+            raise ConfigError(f"initial must be one of {list(INITIAL_DESIGNS)}, got {self.initial!r}")
+        if self.transform not in ("none", "log"):
+            raise ConfigError(f"transform must be 'none' or 'log', got {self.transform!r}")
         for name in ("budget", "glis_budget", "reference_budget"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -103,7 +115,7 @@ class Context:
     settings: ValidationSettings
     seed: int
     embedding: Any
-    stored: "StoredOptima"
+    stored: StoredOptima
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -116,20 +128,21 @@ def _glis_x(ctx: Context, x0: np.ndarray | None = None):
         n0 = min(n0, ctx.settings.glis_budget)
     return make_optimizer(
         "glis", sp.lower, sp.upper, seed=ctx.seed, x0=x0, n_initial=n0, delta=ctx.settings.delta_glis,
-        eps=ctx.settings.rbf_epsilon,
+        eps=ctx.settings.rbf_epsilon, transform=ctx.settings.transform,
     )
 
 
-def _meta_glis(ctx: Context, embedding: Any):
-    from calib.calibrate import MetaGLIS, MetaGLISSettings
+def _meta_glis(ctx: Context, embedding: Any, paper: bool = False):
+    """Meta-GLIS with the validation's settings, or (``paper``) exactly as the paper has it."""
+    from calib.calibrate import MetaGLIS, MetaGLISSettings, latent_design
 
     s = ctx.settings
-    return MetaGLIS(
-        embedding,
-        MetaGLISSettings(
-            budget=s.budget, n_initial=min(s.n_initial, s.budget), delta=s.delta_glis, rbf_epsilon=s.rbf_epsilon, seed=ctx.seed
-        ),
+    settings = MetaGLISSettings(
+        budget=s.budget, n_initial=min(s.n_initial, s.budget), initial="lhs" if paper else s.initial,
+        transform="none" if paper else s.transform, delta=s.delta_glis, rbf_epsilon=s.rbf_epsilon, seed=ctx.seed,
     )
+    z0 = latent_design(embedding, ctx.stored, settings.n_initial, settings.initial, ctx.seed, ctx.theta)
+    return MetaGLIS(embedding, settings, z0=z0)
 
 
 def _stored(ctx: Context, nearest_only: bool = False):
@@ -165,6 +178,7 @@ def _glis_warm(ctx: Context):
 
 METHODS: dict[str, tuple[Callable[[Context], Any], str]] = {
     "meta-glis": (lambda ctx: _meta_glis(ctx, ctx.embedding), "budget"),
+    "meta-glis-lhs": (lambda ctx: _meta_glis(ctx, ctx.embedding, paper=True), "budget"),
     "glis": (_glis_x, "glis_budget"),
     "glis-warm": (_glis_warm, "glis_budget"),
     "stored": (_stored, "budget"),
@@ -174,62 +188,12 @@ METHODS: dict[str, tuple[Callable[[Context], Any], str]] = {
 """Method name -> (builder of an ask/tell optimiser for one plant, which budget it uses)."""
 
 
-# --- stored optima (the simplest meta-learning) -------------------------------------------------
-class StoredOptima:
-    """The best stored points of the training plants, with each plant's theta.
-
-    ``best_x[r, i]`` is the point of rank r of training plant i (depth ranks per plant).
-    """
-
-    def __init__(self, thetas: np.ndarray, best_x: np.ndarray, theta_space: Space | None):
-        self.thetas = np.asarray(thetas, dtype=float)
-        self.best_x = np.asarray(best_x, dtype=float)
-        if self.best_x.ndim == 2:
-            self.best_x = self.best_x[None]
-        self.theta_space = theta_space
-
-    @classmethod
-    def from_dataset(cls, df: pd.DataFrame, theta_names: list[str], x_names: list[str], theta_space: Space | None,
-                     depth: int = 20):
-        ok = df[df["ok"]] if "ok" in df else df
-        ranked = ok.sort_values(["instance", "f"], kind="stable")
-        counts = ranked.groupby("instance").size()
-        depth = int(min(depth, counts.min())) if len(counts) else 0
-        top = ranked.groupby("instance", sort=True).head(depth)
-        thetas = top.groupby("instance", sort=True).head(1)[[f"theta.{n}" for n in theta_names]].to_numpy(float)
-        X = top[[f"x.{n}" for n in x_names]].to_numpy(float).reshape(len(thetas), depth, len(x_names))
-        return cls(thetas, X.transpose(1, 0, 2), theta_space)
-
-    def __len__(self) -> int:
-        return int(self.best_x.shape[0] * self.best_x.shape[1])
-
-    def ordered_for(self, theta: np.ndarray | None) -> np.ndarray:
-        """Every stored point: the best of each plant first, nearest plant (normalised theta) first."""
-        order = np.arange(self.best_x.shape[1])
-        if theta is not None and self.theta_space is not None and len(self.thetas):
-            d = np.linalg.norm(self.theta_space.to_unit(self.thetas) - self.theta_space.to_unit(theta), axis=1)
-            order = np.argsort(d, kind="stable")
-        return self.best_x[:, order].reshape(-1, self.best_x.shape[2])
-
-    def mean(self) -> np.ndarray:
-        return self.best_x[0].mean(axis=0)
-
-
 # --- one plant --------------------------------------------------------------------------------
 @lru_cache(maxsize=4)
 def _load_embedding(model_dir: str):
     from calib.embed import load_embedding
 
     return load_embedding(model_dir)
-
-
-@lru_cache(maxsize=4)
-def _load_stored(dataset_dir: str, spec_key: str) -> StoredOptima:
-    from calib.dataset import load_dataset
-
-    family = cached_family(json.loads(spec_key))
-    df = load_dataset(dataset_dir)
-    return StoredOptima.from_dataset(df, family.theta_space.names, family.x_space.names, family.theta_space)
 
 
 def plant_seed(seed: int, plant: int) -> int:
@@ -263,9 +227,9 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
     theta = np.asarray(task["theta"], dtype=float)
     seed = plant_seed(settings.seed, task["plant"])
     if task.get("dataset_dir"):
-        stored = _load_stored(task["dataset_dir"], json.dumps(task["spec"], sort_keys=True))
+        stored = load_stored(task["dataset_dir"], task["spec"])
     else:
-        stored = StoredOptima(np.zeros((0, family.theta_space.dim)), np.zeros((1, 0, family.x_space.dim)), None)
+        stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
     ctx = Context(family, theta, settings, seed, _load_embedding(task["model_dir"]), stored)
     if settings.reference == "glis":
         # GLIS in x as the reference gets the same settings as the "glis" method would.

@@ -22,10 +22,12 @@ def validate(
     glis_budget: Annotated[int, typer.Option(help="Experiments per plant for GLIS in the full space x.")] = 100,
     reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = "de",
     reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = 4000,
-    method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis, glis, glis-warm, stored, nearest, cmaes.")] = None,
+    method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis, meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
     extra_model: Annotated[Optional[list[Path]], typer.Option("--extra-model", help="Another model directory searched by the same Meta-GLIS (repeatable).")] = None,
     dataset: Annotated[Optional[Path], typer.Option(help="Training dataset (for stored-optima baselines); defaults to the model's.")] = None,
     n_initial: Annotated[int, typer.Option(help="Initial latent points of Meta-GLIS.")] = 6,
+    initial: Annotated[str, typer.Option(help="Meta-GLIS's initial latent points: data (encoded representative training optima), nearest (those of the plants nearest in theta) or lhs (a Latin hypercube).")] = "data",
+    transform: Annotated[str, typer.Option(help="What every GLIS interpolates: log (log of f above its best, resolves the bottom) or none (f, as in the paper).")] = "log",
     glis_delta: Annotated[float, typer.Option(help="GLIS exploration weight in x and z.")] = 0.1,
     rbf_epsilon: Annotated[float, typer.Option(help="GLIS RBF shape parameter.")] = 1.0,
     workers: Annotated[int, typer.Option(help="Parallel worker processes (0: all cores).")] = 0,
@@ -37,7 +39,7 @@ def validate(
     settings = ValidationSettings(
         plants=plants, seed=seed, alpha=alpha, delta=delta, budget=budget, glis_budget=glis_budget,
         reference=reference, reference_budget=reference_budget, methods=tuple(method or ("meta-glis", "glis")),
-        n_initial=n_initial, delta_glis=glis_delta, rbf_epsilon=rbf_epsilon,
+        n_initial=n_initial, initial=initial, transform=transform, delta_glis=glis_delta, rbf_epsilon=rbf_epsilon,
         extra_models=tuple(str(p) for p in extra_model or ()), require_bound=not no_bound,
     )
     with progress_bar() as bar:

@@ -129,6 +129,13 @@ class GLISSettings:
     """'pso': improvement threshold of the stop, relative to dF."""
     seed_best: int = 8
     """The best samples, jittered, start the acquisition search (exploitation starts near them)."""
+    transform: str = "none"
+    """Values the surrogate interpolates: 'none' f itself (GLIS); 'log' log(f - min f + tau) with
+    tau = ``log_offset`` (median f - min f), recomputed at every fit. Where f spans decades (a
+    decoder's bad corners, crashed experiments) the raw interpolant is dominated by the large
+    values and flat where the optimum is; the log keeps the order and resolves the bottom."""
+    log_offset: float = 0.1
+    """'log': tau as a fraction of the spread between the median and the best sample."""
 
     def __post_init__(self) -> None:
         if self.n_initial is not None and (not isinstance(self.n_initial, (int, np.integer)) or self.n_initial < 1):
@@ -140,6 +147,10 @@ class GLISSettings:
                 raise ConfigError(f"{name} must be one of {', '.join(IDW_KINDS)}, got {getattr(self, name)!r}")
         if self.acq_method not in ("search", "pso"):
             raise ConfigError(f"acq_method must be 'search' or 'pso', got {self.acq_method!r}")
+        if self.transform not in ("none", "log"):
+            raise ConfigError(f"transform must be 'none' or 'log', got {self.transform!r}")
+        if not self.log_offset > 0:
+            raise ConfigError(f"log_offset must be > 0, got {self.log_offset!r}")
         if self.eps_selection not in ("fixed", "loo"):
             raise ConfigError(f"eps_selection must be 'fixed' or 'loo', got {self.eps_selection!r}")
         if not self.eps > 0:
@@ -242,10 +253,20 @@ class GLIS(AskTellOptimizer):
         self._Xs = np.vstack([self._Xs, xs])
 
     # --- internals ------------------------------------------------------------------------
+    def surrogate_values(self) -> np.ndarray:
+        """The told values as the surrogate sees them (see ``GLISSettings.transform``)."""
+        F = self.history.F
+        if self.settings.transform == "none" or len(F) == 0:
+            return F
+        lo = float(F.min())
+        spread = float(np.median(F)) - lo
+        tau = self.settings.log_offset * spread if spread > 0 else 1.0
+        return np.log(F - lo + tau)
+
     def fit(self) -> RBFModel:
         """Fit the surrogate to every sample told so far (scaled units)."""
         s = self.settings
-        F = self.history.F
+        F = self.surrogate_values()
         if s.eps_selection == "loo" and len(F) >= s.loo_min_samples and self._loo_due(len(F)):
             eps_values = np.array(s.eps_factors) * s.eps
             ridge_values = np.array((s.ridge,) + s.ridge_values)
@@ -264,7 +285,7 @@ class GLIS(AskTellOptimizer):
     def acquisition_values(self, Xs: np.ndarray) -> np.ndarray:
         """Acquisition of the current fit at scaled points (m, n)."""
         s = self.settings
-        F = self.history.F
+        F = self.surrogate_values()
         model = self.model_ if self.model_ is not None else self.fit()
         return acquisition(
             Xs, model, F, s.delta, s.alpha, float(F.max() - F.min()),
@@ -274,7 +295,7 @@ class GLIS(AskTellOptimizer):
     def _propose(self) -> np.ndarray:
         s = self.settings
         model = self.fit()
-        F = self.history.F
+        F = self.surrogate_values()
         dF = float(F.max() - F.min())
 
         def fun(P: np.ndarray) -> np.ndarray:

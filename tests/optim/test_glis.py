@@ -166,6 +166,8 @@ def test_proposal_minimises_the_acquisition_better_than_random_points():
         ("exploration_weights", "gauss", "exploration_weights"),
         ("acq_method", "lbfgs", "acq_method"),
         ("eps_factors", (), "eps_factors"),
+        ("transform", "sqrt", "transform must be"),
+        ("log_offset", 0.0, "log_offset must be"),
     ],
 )
 def test_bad_settings_are_rejected(field, value, match):
@@ -191,3 +193,31 @@ def test_bad_box_and_x0_are_rejected():
         GLIS(LOWER, UPPER, x0=[5.0, 0.5, 10.0])
     with pytest.raises(ConfigError, match="shape"):
         GLIS(LOWER, UPPER, x0=[0.0, 0.5])
+
+
+def test_log_transform_keeps_the_order_and_ignores_shift_and_scale_of_f():
+    rng = np.random.default_rng(0)
+    F = np.exp(rng.uniform(0, 12, 25))  # values spanning five decades
+
+    def surrogate(values):
+        g = GLIS(LOWER, UPPER, seed=0, settings=GLISSettings(transform="log"))
+        for v in values:
+            g.tell(rng.uniform(LOWER, UPPER), v)
+        return g.surrogate_values()
+
+    base = surrogate(F)
+    np.testing.assert_array_equal(np.argsort(base), np.argsort(F))
+    # log(f - min + tau) with tau tied to the spread: adding c cancels, scaling by a adds log a.
+    np.testing.assert_allclose(surrogate(F - 5e3), base, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(surrogate(3.0 * F), base + np.log(3.0), rtol=1e-9, atol=1e-9)
+    # The bottom is resolved: the two best samples differ by more than the raw range would suggest.
+    lo = np.sort(base)[:2]
+    assert (lo[1] - lo[0]) / (base.max() - base.min()) > (np.sort(F)[1] - F.min()) / (F.max() - F.min())
+
+
+def test_no_transform_interpolates_f_itself():
+    g = run(GLIS(LOWER, UPPER, seed=1), bowl, 8)
+    opt = GLIS(LOWER, UPPER, seed=1)
+    for x, f in zip(g.X, g.F):
+        opt.tell(x, f)
+    np.testing.assert_array_equal(opt.surrogate_values(), g.F)

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
 
-from calib.calibrate import MetaGLIS, MetaGLISSettings, calibrate, warn_if_outside
+from calib.calibrate import MetaGLIS, MetaGLISSettings, calibrate, latent_design, warn_if_outside
 from calib.embed import load_embedding
 from calib.errors import ConfigError
 from calib.problems.rosenbrock import RosenbrockFamily
+from calib.stored import StoredOptima, load_stored
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +17,8 @@ def setup(rosen_run):
 
 def test_meta_glis_searches_the_latent_box(setup):
     fam, theta, emb = setup
-    res = calibrate(fam, theta, emb, MetaGLISSettings(budget=15, n_initial=4, delta=0.1, rbf_epsilon=1.0, seed=3))
+    s = MetaGLISSettings(budget=15, n_initial=4, initial="lhs", delta=0.1, rbf_epsilon=1.0, seed=3)
+    res = calibrate(fam, theta, emb, s)
     h = res.history
     Z = h[["z.0", "z.1"]].to_numpy()
     assert len(h) == 15 and np.all((Z >= 0) & (Z <= 1))
@@ -30,17 +32,17 @@ def test_meta_glis_searches_the_latent_box(setup):
 
 def test_calibration_is_reproducible_and_seeded(setup):
     fam, theta, emb = setup
-    s = MetaGLISSettings(budget=10, n_initial=4, seed=5)
+    s = MetaGLISSettings(budget=10, n_initial=4, initial="lhs", seed=5)
     a = calibrate(fam, theta, emb, s).history
     b = calibrate(fam, theta, emb, s).history
-    c = calibrate(fam, theta, emb, MetaGLISSettings(budget=10, n_initial=4, seed=6)).history
+    c = calibrate(fam, theta, emb, MetaGLISSettings(budget=10, n_initial=4, initial="lhs", seed=6)).history
     np.testing.assert_array_equal(a["f"], b["f"])
     assert not np.array_equal(a["f"], c["f"])
 
 
 def test_ask_tell_requires_matching_ask(setup):
     _, _, emb = setup
-    opt = MetaGLIS(emb, MetaGLISSettings(budget=5, n_initial=2))
+    opt = MetaGLIS(emb, MetaGLISSettings(budget=5, n_initial=2, initial="lhs"))
     with pytest.raises(ConfigError, match="without a matching ask"):
         opt.tell(np.zeros(3), 1.0)
 
@@ -58,3 +60,43 @@ def test_theta_outside_training_box_warns(setup):
 def test_settings_validated():
     with pytest.raises(ConfigError, match="n_initial"):
         MetaGLISSettings(budget=5, n_initial=6)
+    with pytest.raises(ConfigError, match="initial must be one of"):
+        MetaGLISSettings(initial="random")
+
+
+@pytest.fixture(scope="module")
+def stored(rosen_run):
+    return load_stored(rosen_run["dataset"], RosenbrockFamily(3).spec)
+
+
+def test_data_design_starts_at_distinct_encoded_training_optima(setup, stored):
+    fam, theta, emb = setup
+    res = calibrate(fam, theta, emb, MetaGLISSettings(budget=8, n_initial=4, initial="data", seed=1), stored=stored)
+    Z0 = res.history[["z.0", "z.1"]].to_numpy()[:4]
+    encoded = np.clip(emb.encode(stored.best_x[0]), 0, 1)
+    # Each initial point is the encoding of some training plant's best point, all different.
+    d = np.linalg.norm(Z0[:, None, :] - encoded[None, :, :], axis=2)
+    assert np.all(d.min(axis=1) < 1e-12)
+    assert len(np.unique(d.argmin(axis=1))) == 4
+    # and the initial design spreads out: no two of them share a k-means cluster's medoid.
+    assert np.min(np.linalg.norm(Z0[:, None] - Z0[None], axis=2)[np.triu_indices(4, 1)]) > 0
+
+
+def test_nearest_design_follows_theta(setup, stored):
+    fam, _, emb = setup
+    encoded = np.clip(emb.encode(stored.best_x[0]), 0, 1)
+    for plant in (0, 5):
+        theta = stored.thetas[plant]
+        Z0 = latent_design(emb, stored, 3, "nearest", seed=0, theta=theta)
+        np.testing.assert_allclose(Z0[0], encoded[plant], atol=1e-12)
+        order = stored.plant_order(theta)
+        np.testing.assert_allclose(Z0, encoded[order[:3]], atol=1e-12)
+
+
+def test_data_designs_need_the_dataset(setup):
+    fam, theta, emb = setup
+    empty = StoredOptima.empty(fam.theta_space.dim, fam.x_space.dim)
+    with pytest.raises(ConfigError, match="needs the training meta-dataset"):
+        calibrate(fam, theta, emb, MetaGLISSettings(budget=5, n_initial=2), stored=empty)
+    with pytest.raises(ConfigError, match="needs the training meta-dataset"):
+        calibrate(fam, theta, emb, MetaGLISSettings(budget=5, n_initial=2))

@@ -1,0 +1,34 @@
+import json
+
+import numpy as np
+import pandas as pd
+from typer.testing import CliRunner
+
+from calib.calibrate import latent_design
+from calib.embed import load_embedding
+from calib.problems.rosenbrock import RosenbrockFamily
+from calib.stored import load_stored
+from calib_cli.main import app
+
+runner = CliRunner()
+
+
+def test_calibrate_starts_from_the_models_training_optima(rosen_run, tmp_path):
+    out = tmp_path / "cal"
+    result = runner.invoke(app, ["calibrate", str(rosen_run["pca"]), "-o", str(out), "--budget", "7",
+                                 "--n-initial", "3", "--theta", "A=100"])
+    assert result.exit_code == 0, result.output
+    history = pd.read_parquet(out / "history.parquet")
+    saved = json.loads((out / "result.json").read_text())
+    assert len(history) == 7 and saved["best_f"] == history["f"].min()
+    # The dataset comes from the model's manifest: the first points are its encoded optima.
+    fam = RosenbrockFamily(3)
+    expected = latent_design(load_embedding(rosen_run["pca"]), load_stored(rosen_run["dataset"], fam.spec), 3, "data", 0)
+    np.testing.assert_allclose(history[["z.0", "z.1"]].to_numpy()[:3], expected, atol=1e-12)
+
+
+def test_calibrate_without_a_dataset_is_one_line(rosen_run, tmp_path):
+    result = runner.invoke(app, ["calibrate", str(rosen_run["pca"]), "-o", str(tmp_path / "c"), "--initial", "nearest",
+                                 "--dataset", str(tmp_path / "missing")])
+    assert result.exit_code != 0
+    assert "needs the training dataset" in result.output and "Traceback" not in result.output
