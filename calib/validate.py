@@ -12,7 +12,6 @@ where it stopped when run again with the same settings.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import asdict, dataclass, field

@@ -1,4 +1,3 @@
-import math
 
 import casadi as ca
 import numpy as np

@@ -4,7 +4,7 @@ import pytest
 from calib.errors import ConfigError
 from calib.problems import parse_options, resolve_family
 from calib.problems.curved import F_STAR, CurvedFamily
-from calib.problems.rosenbrock import RosenbrockFamily, rosenbrock_values
+from calib.problems.rosenbrock import RosenbrockFamily
 
 
 def test_rosenbrock_matches_formula_by_hand():
