@@ -39,6 +39,7 @@ def dataset(
     retries: Annotated[Optional[int], typer.Option(help="Reruns of a plant whose worker process died before it is recorded as failed.")] = None,
     out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Run directory (created, or resumed if it holds the same sweep).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue a run directory that holds the same sweep; --no-resume refuses one with finished plants.")] = True,
+    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run the plants recorded as failed again (after fixing the cause); their new rows replace the failure rows.")] = False,
 ) -> None:
     """Run a sweep (when no sub-command is given)."""
     if ctx.invoked_subcommand is not None:
@@ -95,6 +96,7 @@ def dataset(
             scheduler=scheduler,
             dask_workers=dask_workers,
             resume=resume,
+            retry_failed=retry_failed,
             progress=show,
         )
     typer.echo(

@@ -146,14 +146,16 @@ def run_sweep(
     scheduler: str | None = None,
     dask_workers: int | None = None,
     resume: bool = True,
+    retry_failed: bool = False,
     progress: Callable[[SweepProgress], None] | None = None,
 ) -> SweepSummary:
     """Run (or resume) a sweep of ``n`` plants of ``problem`` into run directory ``out``.
 
     ``problem`` is a spec (``"rosenbrock"``, ``{"name": ..., "options": ...}``, a TOML path,
     ``"package.module:factory"``) or a family object whose ``spec`` workers can resolve.
-    Plants already finished in ``out`` are skipped; ``progress`` is called after every plant
-    and about once a second while plants run.
+    Plants already finished in ``out`` are skipped; with ``retry_failed`` the plants recorded as
+    failed run again (after the cause is fixed) and their new part replaces the old one.
+    ``progress`` is called after every plant and about once a second while plants run.
 
     Worker processes start from a fork server (local pool) or are spawned (Dask), so a script
     calling this must guard its top level with ``if __name__ == "__main__":``, as any
@@ -184,6 +186,8 @@ def run_sweep(
             resume=resume,
         )
         finished = store.finished()
+        if retry_failed:
+            finished = {i: e for i, e in finished.items() if e.get("status") == "ok"}
         spec = dict(family.spec)
         live = store.progress_dir()
         tasks = [

@@ -4,7 +4,8 @@ theta = (mode, a). f(x; theta) = sum((x - a)^2), x in [-1, 1]^2, except by mode 
 0 normal; 1 the worker process exits (os._exit) on every attempt; 2 the objective raises a bug
 (a plain RuntimeError); 3 the worker kills itself with SIGKILL on the first attempt only (a marker
 file in ``marker_dir`` remembers the attempt); 4 a segfault; 5 experiments with x2 > 0.3 fail with
-a SimulationError (a failed experiment, recorded as data); 6 returns NaN for x[0] > 0.5; 7 raises a bug on the 4th experiment of the plant.
+a SimulationError (a failed experiment, recorded as data); 6 returns NaN for x[0] > 0.5; 7 raises a bug on the 4th experiment of the plant; 8 raises while a
+file ``broken`` exists in ``marker_dir`` (a fault the user fixes between runs).
 ``delay`` seconds are slept per experiment, to make plants last long enough to interrupt.
 """
 
@@ -29,7 +30,7 @@ class FaultyFamily(BaseFamily):
         self.marker_dir = marker_dir
         self.delay = float(delay)
         self._calls: dict[float, int] = {}
-        self.theta_space = Space((Variable("mode", 0.0, 7.0), Variable("a", -1.0, 1.0)))
+        self.theta_space = Space((Variable("mode", 0.0, 8.0), Variable("a", -1.0, 1.0)))
         self.x_space = Space((Variable("x1", -1.0, 1.0), Variable("x2", -1.0, 1.0)))
         self.failure_value = 99.0
 
@@ -52,6 +53,8 @@ class FaultyFamily(BaseFamily):
                 os.kill(os.getpid(), signal.SIGKILL)
         if mode == 4:
             ctypes.string_at(0)
+        if mode == 8 and (Path(self.marker_dir) / "broken").exists():
+            raise RuntimeError("licence server unreachable")
         if mode == 7:
             self._calls[a] = self._calls.get(a, 0) + 1
             if self._calls[a] == 4:

@@ -229,3 +229,36 @@ def test_a_sweep_that_cannot_fit_on_the_disk_is_refused_before_work_starts(tmp_p
     with pytest.raises(DataError, match=r"not enough free space in .*MB needed for the remaining plants"):
         run_sweep({"name": "rosenbrock", "options": {"n": 2}}, tmp_path / "run", n=3, settings=huge, workers=1)
     assert RunStore(tmp_path / "run").entries() == []
+
+
+def test_retry_failed_reruns_only_the_failed_plants_once_the_cause_is_fixed(tmp_path):
+    from typer.testing import CliRunner
+
+    from calib_cli.main import app
+
+    plan = write_plan(tmp_path / "plan.csv", [(0, 0.1), (8, 0.2), (0, -0.3)])
+    (tmp_path / "broken").write_text("")
+    out = tmp_path / "run"
+    args = ["dataset", "--problem", "faulty_family:make", "--problem-option", f"marker_dir={tmp_path}",
+            "--plan", "table", "--plan-file", str(plan), "--optimizer", "random", "--budget", "12", "-k", "5",
+            "--workers", "1", "-o", str(out)]
+    runner = CliRunner()
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    assert dataset_info(out)["failed_plants"] == 1
+    before = load_dataset(out)
+    (tmp_path / "broken").unlink()
+    # A plain rerun resumes: the failed plant stays recorded as failed.
+    assert runner.invoke(app, args).exit_code == 0
+    assert dataset_info(out)["failed_plants"] == 1
+    retried = runner.invoke(app, args + ["--retry-failed"])
+    assert retried.exit_code == 0, retried.output
+    assert "(2 from earlier runs)" in retried.output
+    info, after = dataset_info(out), load_dataset(out)
+    assert info["failed_plants"] == 0 and info["done"] == 3
+    _check_rows(after, [0, 1, 2])
+    assert after[after["instance"] == 1]["ok"].all() and len(after[after["instance"] == 1]) == 5
+    # The plants that had succeeded are untouched.
+    pd.testing.assert_frame_equal(after[after["instance"] != 1].reset_index(drop=True),
+                                  before[before["instance"] != 1].reset_index(drop=True),
+                                  check_dtype=False)  # info columns were float beside the failure row's NaN
