@@ -102,6 +102,10 @@ class RunStore:
             # Where a table plan was read from does not matter, its content (fingerprint) does.
             old_part["plan"] = {k: v for k, v in dict(old_part["plan"]).items() if k != "source"}
             compared = {**new, "plan": {k: v for k, v in new["plan"].items() if k != "source"}}
+            # Likewise an FMU is identified by its checksum: a moved checkout is the same sweep.
+            for part in (old_part, compared):
+                if "fmu_sha256" in part["problem"]:
+                    part["problem"] = {k: v for k, v in dict(part["problem"]).items() if k != "fmu"}
             diff = describe_difference(old_part, json.loads(json.dumps(compared, default=str)))
             if diff:
                 raise DataError(

@@ -25,3 +25,17 @@ def test_cartpole_sweep_stores_rows_with_cost_breakdown(tmp_path):
 
     manifest = json.loads((out / "manifest.json").read_text())
     assert len(manifest["problem"]["fmu_sha256"]) == 64
+
+    # A moved checkout (another path to the same FMU bytes) resumes; a rebuilt FMU is refused.
+    import pytest
+
+    from calib.errors import DataError
+
+    settings = SweepSettings(optimizer="random", budget=3, keep=3)
+    manifest["problem"]["fmu"] = "/elsewhere/fmus/CartPole.fmu"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert run_sweep(problem, out, n=2, seed=4, settings=settings, workers=1).resumed == 2
+    manifest["problem"]["fmu_sha256"] = "0" * 64
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DataError, match="problem.fmu_sha256"):
+        run_sweep(problem, out, n=2, seed=4, settings=settings, workers=1)
