@@ -21,6 +21,7 @@ import numpy as np
 from calib.dataset.plan import plant_seeds
 from calib.dataset.select import distinct_best, distinct_in_order
 from calib.errors import CalibError, ConfigError
+from calib.optim.base import BudgetExhausted
 from calib.problems.base import Evaluation
 
 OPTIMIZERS = ("de", "glis", "cmaes", "random")
@@ -71,10 +72,6 @@ class PlantResult:
     failure_reasons: dict[str, int] = field(default_factory=dict)
     cpu_seconds: float = 0.0
     """CPU time the worker spent on the plant (wall time minus waiting for a core)."""
-
-
-class BudgetExhausted(Exception):
-    """Raised by the recording objective to stop a run-style optimiser at exactly the budget."""
 
 
 class EvaluationLog:
@@ -172,79 +169,15 @@ class EvaluationLog:
 
 
 def optimise(name: str, log: EvaluationLog, lower: np.ndarray, upper: np.ndarray, seed: int, options: Mapping[str, Any]) -> None:
-    """Run optimiser ``name`` on ``log.evaluate`` until the budget is used."""
-    options = dict(options)
-    if name == "de":
-        _differential_evolution(log, lower, upper, seed, options)
-        return
-    make_optimizer, run = _optim_registry()
-    if make_optimizer is None:
-        if name == "random":
-            if options:
-                raise ConfigError(f"optimizer 'random' takes no options, got {sorted(options)}")
-            rng = np.random.default_rng(seed)
-            while log.n < log.budget:
-                log.evaluate(lower + rng.random((min(256, log.budget - log.n), len(lower))) * (upper - lower))
-            return
-        raise ConfigError(f"optimizer {name!r} needs calib.optim, which is not installed in this build")
-    optimizer = make_optimizer(name, lower, upper, seed, **options)
+    """Run optimiser ``name`` on ``log`` until the budget is used; DE evaluates whole generations."""
+    from calib.optim import make_optimizer, run
+
+    optimizer = make_optimizer(name, lower, upper, seed, **dict(options))
     try:
-        run(optimizer, log.evaluate_one, log.budget - log.n)
-    except BudgetExhausted:
-        pass
-
-
-def _optim_registry():
-    """calib.optim's ``make_optimizer`` and ``run``, or (None, None) in a build without them."""
-    import importlib
-
-    for module in ("calib.optim", "calib.optim.registry"):
-        try:
-            mod = importlib.import_module(module)
-        except ImportError:
-            continue
-        if hasattr(mod, "make_optimizer"):
-            run = getattr(mod, "run", None)
-            if run is None:
-                from calib.optim.base import run
-            return mod.make_optimizer, run
-    return None, None
-
-
-def _differential_evolution(log: EvaluationLog, lower: np.ndarray, upper: np.ndarray, seed: int, options: dict) -> None:
-    """scipy's DE over whole populations, as the authors ran it (population 10 per dimension)."""
-    from scipy.optimize import differential_evolution
-
-    allowed = {"popsize", "mutation", "recombination", "strategy", "init"}
-    unknown = sorted(set(options) - allowed)
-    if unknown:
-        raise ConfigError(f"unknown DE option(s) {unknown}; allowed: {sorted(allowed)}")
-    dim = len(lower)
-    popsize = int(options.pop("popsize", 10))
-    # A budget below two generations of the default population shrinks the population instead.
-    popsize = max(1, min(popsize, log.budget // (2 * dim)))
-    if popsize * dim < 5:
-        raise ConfigError(f"budget {log.budget} is too small for DE in {dim} dimensions (needs >= {2 * max(5, dim)})")
-    generations = log.budget // (popsize * dim) + 1
-
-    def batch(X_t: np.ndarray) -> np.ndarray:
-        return log.evaluate(np.asarray(X_t).T)
-
-    try:
-        differential_evolution(
-            batch,
-            list(zip(lower, upper)),
-            popsize=popsize,
-            maxiter=generations,
-            tol=0.0,
-            atol=0.0,
-            polish=False,
-            init=options.pop("init", "latinhypercube"),
-            seed=np.random.default_rng(seed),
-            vectorized=True,
-            updating="deferred",
-            **options,
-        )
+        if hasattr(optimizer, "drive_batch"):
+            optimizer.drive_batch(log.evaluate, log.budget - log.n)
+        else:
+            run(optimizer, log.evaluate_one, log.budget - log.n)
     except BudgetExhausted:
         pass
 

@@ -219,11 +219,11 @@ class DifferentialEvolution(DrivenOptimizer):
         super().__init__(lower, upper, seed, x0)
         self.settings = settings or DESettings()
 
-    def _initial_population(self) -> str | np.ndarray:
+    def _initial_population(self, popsize: int) -> str | np.ndarray:
         s = self.settings
         if len(self.x0) == 0:
             return s.init
-        size = max(5, s.popsize * self.dim)
+        size = max(5, popsize * self.dim)
         if s.init == "random":
             U = self.rng.random((size, self.dim))
         else:
@@ -247,8 +247,35 @@ class DifferentialEvolution(DrivenOptimizer):
             recombination=s.recombination,
             rng=self.rng,
             polish=s.polish,
-            init=self._initial_population(),
+            init=self._initial_population(s.popsize),
             updating="immediate",
+        )
+
+    def drive_batch(self, evaluate: Callable[[np.ndarray], np.ndarray], budget: int) -> None:
+        """The same DE a generation at a time: ``evaluate`` takes a population (m, n) and returns
+        its m values, so a vectorised objective (or a batch of simulations) sees whole
+        generations. The budget sets the number of generations (``maxiter`` is not used), and a
+        budget below two generations of the population shrinks the population instead."""
+        s = self.settings
+        popsize = max(1, min(s.popsize, budget // (2 * self.dim)))
+        if popsize * self.dim < 5:
+            raise ConfigError(f"budget {budget} is too small for DE in {self.dim} dimensions "
+                              f"(needs >= {2 * max(5, self.dim)})")
+        differential_evolution(
+            lambda X_t: evaluate(np.asarray(X_t).T),
+            bounds=list(zip(self.lower, self.upper)),
+            strategy=s.strategy,
+            maxiter=budget // (popsize * self.dim) + 1,
+            popsize=popsize,
+            tol=s.tol,
+            atol=0.0,
+            mutation=s.mutation,
+            recombination=s.recombination,
+            rng=self.rng,
+            polish=s.polish,
+            init=self._initial_population(popsize),
+            vectorized=True,
+            updating="deferred",
         )
 
 

@@ -112,7 +112,7 @@ def test_bad_settings_are_one_line_errors(tmp_path):
         SweepSettings(optimizer="pso")
     with pytest.raises(ConfigError, match="either --scheduler"):
         run_sweep(PROBLEM, tmp_path / "x", n=2, scheduler="tcp://127.0.0.1:1", dask_workers=2)
-    with pytest.raises(ConfigError, match="unknown DE option"):
+    with pytest.raises(ConfigError, match=r"unknown setting 'pop' \(did you mean 'popsize'\?\) for optimiser 'de'"):
         run_sweep(PROBLEM, tmp_path / "y", n=1, settings=SweepSettings(keep=5, budget=100, optimizer_options={"pop": 3}), workers=1)
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "notes.txt").write_text("mine")
