@@ -4,12 +4,12 @@ The loop reads like the block diagram: a :class:`Reference` gives the set-points
 preview, the plant (any object with ``reset()`` and ``step(u, dt)``, usually an FMU session)
 integrates over one sample, :class:`Noise` adds measurement noise and the input disturbance, the
 Kalman predictor and the MPC form the controller, and :class:`CostMeter` accumulates the
-closed-loop cost J of REFERENCE.md section 4. Each has one step method; :func:`run_experiment`
-wires them.
+closed-loop cost J of REFERENCE.md section 4; :func:`run_experiment` wires them.
 
 Timeline of sample k (t_k = k Ts), with the one-sample computational delay:
 
-1. measure y_k (plant outputs at t_k plus noise), score it, stop if it leaves the safe set;
+1. measure y_k (plant outputs at t_k plus noise), stop if it leaves the safe set (the
+   samples are scored against the reference when the run ends);
 2. the observer updates with (y_k, u_k) to x_hat[k+1|k]; the MPC solves from it with the last
    applied input u_k and the reference previewed over t_{k+2} .. t_{k+1+Np}, giving u_{k+1};
 3. the plant integrates over [t_k, t_k+1) with u_k plus the disturbance d_k, both held;
@@ -154,10 +154,6 @@ class Noise:
             ]
         )
 
-    def step(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(measurement noise v_k, disturbance d_k) of sample k."""
-        return self.v[k], self.d[k]
-
 
 def _coloured(rng: np.random.Generator, n: int, Ts: float, w: float, std: float) -> np.ndarray:
     """n samples of white noise filtered by (1/(s/w+1))^2 with stationary std ``std``, exact at Ts."""
@@ -193,7 +189,7 @@ def _coloured(rng: np.random.Generator, n: int, Ts: float, w: float, std: float)
 
 
 class CostMeter:
-    """Accumulates |r - y| per output, the worst compute time and the stop; gives J and its parts."""
+    """Scores a run (|r - y| per output, the worst compute time) and notes its stop; gives J and its parts."""
 
     def __init__(self, settings: ExperimentSettings, Ts: float):
         self.settings = settings
@@ -205,14 +201,15 @@ class CostMeter:
         self.stop_reason = ""
         self.stop_detail = ""
 
-    def step(self, y: np.ndarray, r: np.ndarray) -> None:
-        """Score one measured sample against its reference."""
-        self._abs_err += np.abs(r - y)
-        self.samples += 1
-
-    def compute(self, seconds: float) -> None:
-        if seconds > self.worst_compute:
-            self.worst_compute = seconds
+    def record(self, y: np.ndarray, r: np.ndarray, compute_time: np.ndarray) -> None:
+        """Score a finished run: its measured samples (rows of y, in time order) against their
+        references, and its worst compute time. Once per run, not per sample: the loop's
+        per-step Python work is most of the time outside OSQP."""
+        self.samples = len(y)
+        if self.samples:
+            # A cumulative sum adds the samples in time order, exactly as a running sum would.
+            self._abs_err = np.cumsum(np.abs(r - y), axis=0)[-1]
+            self.worst_compute = max(self.worst_compute, float(compute_time.max()))
 
     def stop(self, t: float, reason: str, detail: str) -> None:
         assert reason in STOP_REASONS
@@ -338,6 +335,9 @@ def run_experiment(
     solve_time = [0.0, 0.0]
 
     def result(k_end: int) -> ExperimentResult:
+        # The measurements once for the whole run: the same sums the loop made per sample.
+        np.add(rec_yt[:k_end], noise.v[:k_end], out=rec_y[:k_end])
+        meter.record(rec_y[:k_end], ref_all[:k_end], rec_tc[:k_end])
         cost = meter.breakdown()
         it = rec_it[:k_end]
         cost["solver_failures"] = int(sum(s not in ("solved", "not run") for s in rec_status[:k_end]))
@@ -363,9 +363,7 @@ def run_experiment(
     try:
         L = kalman_predictor_gain(design.Ad, design.C, np.diag(design.W_w), np.diag(design.W_v))
     except ObserverDesignError as exc:
-        v0, _ = noise.step(0)
-        rec_y[0], rec_yt[0] = y_true + v0, y_true
-        meter.step(rec_y[0], ref_all[0])
+        rec_yt[0] = y_true
         rec_status.append("not run")
         meter.stop(0.0, "observer_failed", str(exc))
         return result(1)
@@ -382,14 +380,12 @@ def run_experiment(
     limit = settings.compute_limit * Ts
     u_applied = np.zeros(nu)
     perf = time.perf_counter if settings.clock == "wall" else time.thread_time
-    k = 0
+    v_all, d_all = noise.v, noise.d
     for k in range(n_steps):
         t = k * Ts
-        v, d = noise.step(k)
-        y = y_true + v
-        rec_y[k], rec_yt[k], rec_xh[k], rec_u[k] = y, y_true, observer.x_hat, u_applied
-        meter.step(y, ref_all[k])
-        if (np.abs(y) > limits).any():
+        y = y_true + v_all[k]
+        rec_yt[k], rec_xh[k], rec_u[k] = y_true, observer.x_hat, u_applied
+        if np.count_nonzero(np.abs(y) > limits):
             i = int(np.argmax(np.abs(y) > limits))
             rec_status.append("not run")
             meter.stop(t, "output_limit", f"|y[{i}]| = {abs(y[i]):.4g} > {limits[i]:.4g} at t = {t:.3f} s")
@@ -404,7 +400,6 @@ def run_experiment(
         t_calc = wall if measured else timing.time(n_var, qp.iterations)
         rec_it[k], rec_tc[k] = qp.iterations, t_calc
         rec_status.append(qp.status)
-        meter.compute(t_calc)
         if t_calc > limit:
             meter.stop(t, "compute_time", f"step took {t_calc * 1e3:.3g} ms > {limit * 1e3:.3g} ms at t = {t:.3f} s")
             return result(k + 1)
@@ -412,7 +407,7 @@ def run_experiment(
             meter.stop(t, "qp_failed", f"OSQP status {qp.status!r} at t = {t:.3f} s")
             return result(k + 1)
         try:
-            y_true = np.asarray(plant.step(u_applied + d, Ts), dtype=float)
+            y_true = np.asarray(plant.step(u_applied + d_all[k], Ts), dtype=float)
         except SimulationError as exc:
             meter.stop(t, "crashed", f"plant failed at t = {t:.3f} s: {exc}")
             return result(k + 1)

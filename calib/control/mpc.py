@@ -285,31 +285,69 @@ class QPData:
     G: sp.csr_matrix
 
     def __post_init__(self) -> None:
-        # Every row of Gq and G holds at most one entry, so each vector is a gather, a multiply
-        # and a scatter into a buffer whose other entries never change (this runs every step).
+        # Every row of Gq and G holds at most one entry, and the entries lie on a few strided
+        # lines (one per reference output, one per state of x_hat, ...). Each line is one
+        # multiply of a strided view of d into a strided view of a buffer whose other entries
+        # never change: a handful of ufunc calls per step instead of gathers and scatters
+        # (this runs every step). The views are made once, on a buffer d is copied into.
         q_map, g_map = sp.coo_matrix(self.Gq), sp.coo_matrix(self.G)
         for M in (q_map, g_map):
             if len(np.unique(M.row)) != M.nnz:
                 raise ConfigError("per-step data map has a row with more than one entry")
-        object.__setattr__(self, "_q_idx", (q_map.row, q_map.col, q_map.data))
-        object.__setattr__(self, "_g_idx", (g_map.row, g_map.col, g_map.data))
-        object.__setattr__(self, "_bufs", (np.zeros(self.Gq.shape[0]), self.lbg.copy(), self.ubg.copy()))
-        object.__setattr__(self, "_lu_rows", (self.lbg[g_map.row].copy(), self.ubg[g_map.row].copy()))
+        d = np.zeros(self.Gq.shape[1])
+        q, l, u = np.zeros(self.Gq.shape[0]), self.lbg.copy(), self.ubg.copy()
+        q_ops = tuple((d[cols], vals, q[rows]) for rows, cols, vals in _strided_runs(q_map))
+        # A bound shifted by d itself (x_0 = x_hat, the rate bound on u_0 - u_prev) skips the
+        # multiply by ones, which changes nothing.
+        g_ops = tuple(
+            (d[cols], None if np.all(vals == 1.0) else vals, np.empty(len(vals)),
+             self.lbg[rows].copy(), l[rows], self.ubg[rows].copy(), u[rows])
+            for rows, cols, vals in _strided_runs(g_map)
+        )
+        object.__setattr__(self, "_d", d)
+        object.__setattr__(self, "_ops", (q_ops, g_ops))
+        object.__setattr__(self, "_bufs", (q, l, u))
 
-    def vectors(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(q, l, u) for the per-step data d = [x_hat, u_prev, vec(R)].
+    def vectors(self, *parts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, l, u) for the per-step data d = [x_hat, u_prev, vec(R)], given whole or as the
+        1-d parts that concatenate to it (which saves building d).
 
         The arrays are buffers reused by the next call: copy them to keep them.
         """
-        q, l, u = self._bufs
-        rows, cols, vals = self._q_idx
-        q[rows] = vals * d[cols]
-        rows, cols, vals = self._g_idx
-        shift = vals * d[cols]
-        l0, u0 = self._lu_rows
-        l[rows] = l0 + shift
-        u[rows] = u0 + shift
-        return q, l, u
+        np.concatenate(parts, out=self._d)
+        q_ops, g_ops = self._ops
+        multiply, add = np.multiply, np.add
+        for d_run, vals, q_run in q_ops:
+            multiply(d_run, vals, out=q_run)
+        for d_run, vals, shift, l0, l_run, u0, u_run in g_ops:
+            if vals is None:
+                shift = d_run
+            else:
+                multiply(d_run, vals, out=shift)
+            add(l0, shift, out=l_run)
+            add(u0, shift, out=u_run)
+        return self._bufs
+
+
+def _strided_runs(M: sp.coo_matrix) -> list[tuple[slice, slice, np.ndarray]]:
+    """The entries of a map with one entry per row as runs (row slice, column slice, values)
+    along which both indices advance by constant positive steps, in row order."""
+    order = np.argsort(M.row, kind="stable")
+    rows, cols, vals = M.row[order], M.col[order], M.data[order]
+    runs = []
+    i, n = 0, len(rows)
+    while i < n:
+        j = i + 1
+        if j < n and cols[j] > cols[i]:
+            dr, dc = rows[j] - rows[i], cols[j] - cols[i]
+            while j + 1 < n and rows[j + 1] - rows[j] == dr and cols[j + 1] - cols[j] == dc:
+                j += 1
+            j += 1
+        else:
+            dr = dc = 1
+        runs.append((slice(rows[i], rows[j - 1] + 1, dr), slice(cols[i], cols[j - 1] + 1, dc), vals[i:j].copy()))
+        i = j
+    return runs
 
 
 def build_qp(settings: MPCSettings, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray) -> tuple[QPStructure, QPData]:
@@ -346,6 +384,15 @@ def build_qp(settings: MPCSettings, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarra
     return structure, data
 
 
+@lru_cache(maxsize=1)
+def _osqp_algebra() -> str:
+    """OSQP's default linear-algebra backend, looked up once per process: ``osqp.OSQP()`` looks
+    it up by importing each candidate, and the failing imports cost ~70 us per experiment."""
+    from osqp.interface import default_algebra
+
+    return default_algebra()
+
+
 @dataclass
 class QPResult:
     """Outcome of one MPC step."""
@@ -373,14 +420,18 @@ class MPCController:
 
         self.settings = settings
         self.structure, self.data = build_qp(settings, Ad, Bd, C)
-        self._solver = osqp.OSQP()
+        self._solver = osqp.OSQP(algebra=_osqp_algebra())
         q, l, u = self.data.vectors(np.zeros(self.structure.nd))
         self._solver.setup(
             self.data.P, q, self.data.A, l, u,
             eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=int(settings.max_iter),
             **settings.osqp.osqp_settings(),
         )
-        self._warm = settings.osqp.warm_start
+        # The compiled solver object of the osqp wrapper, called directly: the wrapper's
+        # update() re-clips bounds that are already finite and its solve() copies 20 info
+        # fields into a namespace, together ~50 us per step outside OSQP's own solve.
+        self._ext = self._solver._solver
+        self._shift = (self.structure.z_shift, self.structure.y_shift) if settings.osqp.warm_start == "shift" else None
         self._z: np.ndarray | None = None
         self._y: np.ndarray | None = None
 
@@ -395,15 +446,11 @@ class MPCController:
     def step(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> QPResult:
         """Solve for initial state x_hat, last applied input u_prev and the reference preview
         ``ref`` of shape (N_p, ny), one row per predicted sample (a C-contiguous slice is free)."""
-        d = np.concatenate([x_hat, u_prev, np.asarray(ref, dtype=float).ravel()])
-        q, l, u = self.data.vectors(d)
-        # The compiled solver object of the osqp wrapper, called directly: the wrapper's
-        # update() re-clips bounds that are already finite and its solve() copies 20 info
-        # fields into a namespace, together ~50 us per step outside OSQP's own solve.
-        ext = self._solver._solver
-        ext.update_data_vec(q=q, l=l, u=u)
-        if self._warm == "shift" and self._z is not None:
-            ext.warm_start(self._z[self.structure.z_shift], self._y[self.structure.y_shift])
+        ext = self._ext
+        ext.update_data_vec(*self.data.vectors(x_hat, u_prev, np.asarray(ref, dtype=float).ravel()))
+        if self._shift is not None and self._z is not None:
+            z_shift, y_shift = self._shift
+            ext.warm_start(self._z[z_shift], self._y[y_shift])
         c0 = _thread_time()
         ext.solve()
         cpu = _thread_time() - c0

@@ -44,11 +44,19 @@ class KalmanPredictor:
 
     def __init__(self, Ad: np.ndarray, Bd: np.ndarray, Cd: np.ndarray, L: np.ndarray, x0: np.ndarray | None = None):
         self.A, self.B, self.C, self.L = Ad, Bd, Cd, L
-        # Precombined so one step is two small mat-vecs.
+        # Precombined so one step is three small mat-vecs.
         self._F = Ad - L @ Cd
         self.x_hat = np.zeros(Ad.shape[0]) if x0 is None else np.array(x0, dtype=float)
+        self._term = np.empty(Ad.shape[0])
 
     def step(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Update with measurement y[k] and the input u[k] applied over [t_k, t_k+1); returns x_hat[k+1|k]."""
-        self.x_hat = self._F @ self.x_hat + self.B @ u + self.L @ y
-        return self.x_hat
+        """Update with measurement y[k] and the input u[k] applied over [t_k, t_k+1); returns x_hat[k+1|k]
+        (a new array: earlier estimates stay valid)."""
+        # F x + B u + L y in that order, written into buffers: the same sums as the expression,
+        # without its three temporaries (this runs every step).
+        x = np.dot(self._F, self.x_hat)
+        term = self._term
+        np.add(x, np.dot(self.B, u, out=term), out=x)
+        np.add(x, np.dot(self.L, y, out=term), out=x)
+        self.x_hat = x
+        return x
