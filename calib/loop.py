@@ -304,6 +304,15 @@ class ExperimentResult:
         return cols
 
 
+def _first_outside(y: list[float], limits: Sequence[float]) -> int:
+    """Index of the first |y_i| > limits_i, or -1. On Python floats: for a few outputs, once per
+    step, a loop is cheaper than the three numpy calls of the vectorised test."""
+    for i, (value, limit) in enumerate(zip(y, limits)):
+        if abs(value) > limit:
+            return i
+    return -1
+
+
 def run_experiment(
     plant: Plant,
     design: ControllerDesign,
@@ -321,7 +330,7 @@ def run_experiment(
     # Set-points of every sample plus the preview past the end (held at the last breakpoint).
     ref_all = reference.sample(np.arange(n_steps + mpc.N_p + 2) * Ts)
     meter = CostMeter(settings, Ts)
-    limits = np.asarray(settings.y_limits)
+    limits = settings.y_limits
 
     rec_t = np.arange(n_steps) * Ts
     rec_y = np.full((n_steps, ny), np.nan)
@@ -385,8 +394,8 @@ def run_experiment(
         t = k * Ts
         y = y_true + v_all[k]
         rec_yt[k], rec_xh[k], rec_u[k] = y_true, observer.x_hat, u_applied
-        if np.count_nonzero(np.abs(y) > limits):
-            i = int(np.argmax(np.abs(y) > limits))
+        i = _first_outside(y.tolist(), limits)
+        if i >= 0:
             rec_status.append("not run")
             meter.stop(t, "output_limit", f"|y[{i}]| = {abs(y[i]):.4g} > {limits[i]:.4g} at t = {t:.3f} s")
             return result(k + 1)

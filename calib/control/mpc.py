@@ -295,18 +295,19 @@ class QPData:
             if len(np.unique(M.row)) != M.nnz:
                 raise ConfigError("per-step data map has a row with more than one entry")
         d = np.zeros(self.Gq.shape[1])
-        q, l, u = np.zeros(self.Gq.shape[0]), self.lbg.copy(), self.ubg.copy()
+        q = np.zeros(self.Gq.shape[0])
+        # l and u are the rows of one array, so one add shifts a run of both bounds.
+        bounds = np.vstack([self.lbg, self.ubg])
         q_ops = tuple((d[cols], vals, q[rows]) for rows, cols, vals in _strided_runs(q_map))
         # A bound shifted by d itself (x_0 = x_hat, the rate bound on u_0 - u_prev) skips the
         # multiply by ones, which changes nothing.
         g_ops = tuple(
-            (d[cols], None if np.all(vals == 1.0) else vals, np.empty(len(vals)),
-             self.lbg[rows].copy(), l[rows], self.ubg[rows].copy(), u[rows])
+            (d[cols], None if np.all(vals == 1.0) else vals, np.empty(len(vals)), bounds[:, rows].copy(), bounds[:, rows])
             for rows, cols, vals in _strided_runs(g_map)
         )
         object.__setattr__(self, "_d", d)
         object.__setattr__(self, "_ops", (q_ops, g_ops))
-        object.__setattr__(self, "_bufs", (q, l, u))
+        object.__setattr__(self, "_bufs", (q, bounds[0], bounds[1]))
 
     def vectors(self, *parts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, l, u) for the per-step data d = [x_hat, u_prev, vec(R)], given whole or as the
@@ -319,13 +320,12 @@ class QPData:
         multiply, add = np.multiply, np.add
         for d_run, vals, q_run in q_ops:
             multiply(d_run, vals, out=q_run)
-        for d_run, vals, shift, l0, l_run, u0, u_run in g_ops:
+        for d_run, vals, shift, base, bounds_run in g_ops:
             if vals is None:
                 shift = d_run
             else:
                 multiply(d_run, vals, out=shift)
-            add(l0, shift, out=l_run)
-            add(u0, shift, out=u_run)
+            add(base, shift, out=bounds_run)
         return self._bufs
 
 
