@@ -393,7 +393,7 @@ def _osqp_algebra() -> str:
     return default_algebra()
 
 
-@dataclass
+@dataclass(slots=True)
 class QPResult:
     """Outcome of one MPC step."""
 

@@ -245,11 +245,12 @@ _DISPATCH2 = _make_dispatch2()
 class ValueRefs:
     """Preallocated value references and a value buffer for the fast path of one name list."""
 
-    __slots__ = ("names", "vrs", "n", "values", "_vr_ptr", "_val_ptr")
+    __slots__ = ("names", "vrs", "n", "values", "_n", "_vr_ptr", "_val_ptr")
 
     def __init__(self, names: Sequence[str], vrs: Sequence[int]):
         self.names = tuple(names)
         self.n = len(vrs)
+        self._n = ctypes.c_size_t(self.n)  # passed as is: ctypes would convert an int every call
         self.vrs = (ctypes.c_uint32 * max(self.n, 1))(*vrs)
         self.values = np.zeros(self.n)
         self._vr_ptr = ctypes.cast(self.vrs, ctypes.c_void_p)
@@ -613,18 +614,18 @@ class FMUPlant:
         """Set the variables of ``refs`` to ``values`` (a sequence of refs.n floats)."""
         refs.values[:] = values
         if self.fmi_version == 2:
-            status = self._c_set(self._component, refs._vr_ptr, refs.n, refs._val_ptr)
+            status = self._c_set(self._component, refs._vr_ptr, refs._n, refs._val_ptr)
         else:
-            status = self._c_set(self._component, refs._vr_ptr, refs.n, refs._val_ptr, refs.n)
+            status = self._c_set(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._n)
         if status > _WARNING:
             self._fail("set", status)
 
     def get_real(self, refs: ValueRefs) -> np.ndarray:
         """Values of the variables of ``refs`` (a new array)."""
         if self.fmi_version == 2:
-            status = self._c_get(self._component, refs._vr_ptr, refs.n, refs._val_ptr)
+            status = self._c_get(self._component, refs._vr_ptr, refs._n, refs._val_ptr)
         else:
-            status = self._c_get(self._component, refs._vr_ptr, refs.n, refs._val_ptr, refs.n)
+            status = self._c_get(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._n)
         if status > _WARNING:
             self._fail("get", status)
         return refs.values.copy()

@@ -211,3 +211,40 @@ def test_bad_settings_are_rejected():
         OSQPOptions(warm_start="sometimes")
     with pytest.raises(ConfigError, match="Ts"):
         MPCSettings(N_p=5, N_u=5, Ts=0.0, q_y=(1, 1), q_du=0.1)
+
+
+def _sparse_vectors(data, d):
+    """(q, l, u) straight from the sparse per-step maps, for comparison with QPData.vectors."""
+    shift = data.G @ d
+    return data.Gq @ d, data.lbg + shift, data.ubg + shift
+
+
+@pytest.mark.parametrize("outputs", [(0, 2), (0, 1, 3)])
+def test_vectors_equal_the_sparse_maps(cartpole_linear, outputs):
+    # (0, 1, 3) puts the reference entries on irregular rows, so the maps split into many runs.
+    A, B, _ = cartpole_linear
+    C = np.eye(4)[list(outputs)]
+    ny = len(outputs)
+    s = MPCSettings(N_p=7, N_u=3, Ts=0.02, q_y=tuple(np.arange(1.0, ny + 1)), q_du=0.3, y_max=(1.0,) + (math.inf,) * (ny - 1))
+    structure, data = build_qp(s, *zoh(A, B, 0.02), C)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        d = rng.standard_normal(structure.nd)
+        expected = _sparse_vectors(data, d)
+        for got, want in zip(data.vectors(d), expected):
+            np.testing.assert_array_equal(got, want)
+        # Given as the parts of d, as MPCController.step passes them.
+        for got, want in zip(data.vectors(d[:4], d[4:5], d[5:]), expected):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_vectors_with_a_scaled_bound_map(cartpole_linear):
+    A, B, C = cartpole_linear
+    s = MPCSettings(N_p=5, N_u=2, Ts=0.02, q_y=(1.0, 0.5), q_du=0.1)
+    _, data = build_qp(s, *zoh(A, B, 0.02), C)
+    G = data.G.copy()
+    G.data = np.linspace(-2.0, 3.0, G.nnz)  # no longer all ones: each run multiplies
+    scaled = type(data)(P=data.P, A=data.A, Gq=data.Gq, lbg=data.lbg, ubg=data.ubg, G=G)
+    d = np.random.default_rng(4).standard_normal(data.Gq.shape[1])
+    for got, want in zip(scaled.vectors(d), _sparse_vectors(scaled, d)):
+        np.testing.assert_array_equal(got, want)
