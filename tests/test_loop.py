@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from calib.control.timing import TimingModel
-from calib.loop import STOP_REASONS, ControllerDesign, ExperimentSettings, Reference, SessionPlant, run_experiment
+from calib.loop import STOP_REASONS, ExperimentSettings, run_experiment
 from calib.problems.base import CRASH_VALUE
 from calib.problems.cartpole import GOOD_X, THETA_O, CartPoleFamily
 

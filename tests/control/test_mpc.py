@@ -1,3 +1,4 @@
+import math
 
 import casadi as ca
 import numpy as np
