@@ -106,6 +106,32 @@ def test_de_converges_with_enough_budget():
     assert r.best_f < 1e-4
 
 
+def test_de_batch_path_evaluates_whole_generations_and_converges():
+    from calib.optim.base import BudgetExhausted
+
+    sizes, seen = [], []
+
+    def batch(X):
+        if sum(sizes) >= 1200:
+            raise BudgetExhausted
+        sizes.append(len(X))
+        seen.append(X)
+        return np.array([quad(x) for x in X])
+
+    opt = build("de", seed=0, popsize=4)
+    with pytest.raises(BudgetExhausted):
+        opt.drive_batch(batch, 1200)
+    assert set(sizes) == {12}  # population 4 * 3, one batch per generation
+    X = np.vstack(seen)
+    assert np.all(X >= LOWER) and np.all(X <= UPPER)
+    assert min(quad(x) for x in X) < 1e-4
+    # A small budget shrinks the population (10 * 3 -> 5 * 3) so that it still sees generations,
+    # and DE asks for at least the budget (the caller's log stops it there).
+    sizes.clear()
+    build("de", seed=0).drive_batch(batch, 30)
+    assert set(sizes) == {15} and sum(sizes) >= 30
+
+
 def test_cmaes_starts_at_the_mean_of_x0():
     pts = np.array([[0.0, 1.0, 2.5], [0.4, 3.0, 2.7]])
     opt = build("cmaes", seed=0, x0=pts, sigma0=1e-4)
