@@ -19,7 +19,7 @@ def report(
     from calib.report import render_report
 
     summary = render_report(run_dir, output, title=title)
-    kinds = ", ".join(f"{rel} ({kind})" for rel, kind in summary.runs)
+    kinds = ", ".join(f"{run_dir if rel == '.' else rel} ({kind})" for rel, kind in summary.runs)
     typer.echo(f"wrote {summary.path} ({summary.bytes / 1e6:.1f} MB, {summary.figures} figures) from {kinds}")
     for sentence in summary.guarantees[:1]:
         typer.echo(sentence)
