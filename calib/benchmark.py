@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -18,6 +18,9 @@ import pandas as pd
 from calib.bounds import performance_gap
 from calib.errors import ConfigError
 from calib.manifest import write_json, write_manifest
+
+if TYPE_CHECKING:
+    from calib.validate import ValidationSettings
 
 
 @dataclass(frozen=True)
@@ -118,8 +121,11 @@ CARTPOLE_MEDIUM = Protocol(
 )
 """The MPC case study at a size this 2-core machine finishes in about one to two hours."""
 
-CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100)
-"""The paper's size (200 training plants x 500 experiments, 100 test plants): for a Dask cluster."""
+CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
+                         bound_plants=300)
+"""The paper's size (200 training plants x 500 experiments, 100 test plants) plus the bound of
+Theorem 1 against GLIS in x on m = 300 further plants (k* = 294 at alpha 0.1, delta 0.05; m = 185
+would give k* = m, the worst plant): for a Dask cluster."""
 
 CARTPOLE_QUICK = replace(CARTPOLE_MEDIUM, problem={"name": "cartpole", "options": {"T_exp": 10.0, "c0": 5e-5, "c_it": 3e-8}},
                          train_plants=8, train_budget=60, keep=60, test_plants=4, epochs=800, outside_plants=2)
@@ -147,6 +153,26 @@ def _model(dataset: Path, out: Path, kind: str, p: Protocol) -> Path:
     return out
 
 
+def comparison_settings(p: Protocol, extra_models: tuple[str, ...] = ()) -> "ValidationSettings":
+    """Validation settings of the method comparison on the held-out test plants."""
+    from calib.validate import ValidationSettings
+
+    return ValidationSettings(
+        plants=p.test_plants, seed=p.seed + 1000, alpha=p.alpha, delta=p.delta, budget=p.budget,
+        glis_budget=p.glis_budget, reference=p.reference, reference_budget=p.reference_budget,
+        methods=("meta-glis",) + tuple(p.methods), n_initial=p.n_initial, initial=p.initial, transform=p.transform,
+        glis_n_initial=p.glis_n_initial, delta_glis=p.delta_glis, rbf_epsilon=p.rbf_epsilon,
+        extra_models=extra_models, require_bound=False,
+    )
+
+
+def bound_settings(p: Protocol) -> "ValidationSettings":
+    """Settings of the bound run: calib's and the paper's Meta-GLIS against the reference and
+    GLIS in x (unless GLIS in x is the reference) on m = bound_plants further plants."""
+    methods = tuple(m for m in ("meta-glis", "meta-glis-lhs", "glis") if m != p.reference)
+    return replace(comparison_settings(p), plants=p.bound_plants, seed=p.seed + 2000, methods=methods, require_bound=True)
+
+
 def run_protocol(
     protocol: Protocol,
     out: str | Path,
@@ -162,7 +188,7 @@ def run_protocol(
     cluster; the validations run on local processes.
     """
     from calib.dataset import SweepSettings, run_sweep
-    from calib.validate import ValidationSettings, validate
+    from calib.validate import validate
 
     p = protocol
     out = Path(out)
@@ -179,21 +205,12 @@ def run_protocol(
     ae = models["autoencoder"]
     extra = [f"{how}={models[kind]}" for how, _, kind in (e.partition("=") for e in p.latent_searches)]
     log(f"[3/4] methods on {p.test_plants} held-out test plants, budget {p.budget}")
-    base = ValidationSettings(
-        plants=p.test_plants, seed=p.seed + 1000, alpha=p.alpha, delta=p.delta, budget=p.budget,
-        glis_budget=p.glis_budget, reference=p.reference, reference_budget=p.reference_budget,
-        methods=("meta-glis",) + tuple(p.methods), n_initial=p.n_initial, initial=p.initial, transform=p.transform,
-        glis_n_initial=p.glis_n_initial,
-        delta_glis=p.delta_glis,
-        rbf_epsilon=p.rbf_epsilon, extra_models=tuple(extra), require_bound=False,
-    )
+    base = comparison_settings(p, tuple(extra))
     validate(ae, out / "test", base, workers=workers)
     table = results_table(out / "test", p.budgets)
     if p.bound_plants:
         log(f"[4/4] bound of Theorem 1 on m = {p.bound_plants} further plants")
-        bound_settings = replace(base, plants=p.bound_plants, seed=p.seed + 2000, methods=("meta-glis", "meta-glis-lhs", "glis"),
-                                 extra_models=(), require_bound=True)
-        validate(ae, out / "bound", bound_settings, workers=workers)
+        validate(ae, out / "bound", bound_settings(p), workers=workers)
     if p.outside_plants:
         log(f"[4/4] generalisation: {p.outside_plants} plants up to 10 % outside the training box")
         outside = replace(base, plants=p.outside_plants, seed=p.seed + 3000, methods=("meta-glis",) + tuple(
