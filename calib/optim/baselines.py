@@ -235,37 +235,26 @@ class DifferentialEvolution(DrivenOptimizer):
         return pop
 
     def drive(self, evaluate: Callable[[np.ndarray], float], budget: int) -> None:
-        s = self.settings
-        differential_evolution(
-            evaluate,
-            bounds=list(zip(self.lower, self.upper)),
-            strategy=s.strategy,
-            maxiter=s.maxiter,
-            popsize=s.popsize,
-            tol=s.tol,
-            mutation=s.mutation,
-            recombination=s.recombination,
-            rng=self.rng,
-            polish=s.polish,
-            init=self._initial_population(s.popsize),
-            updating="immediate",
-        )
+        self._scipy(evaluate, self.settings.popsize, self.settings.maxiter, batch=False)
 
     def drive_batch(self, evaluate: Callable[[np.ndarray], np.ndarray], budget: int) -> None:
         """The same DE a generation at a time: ``evaluate`` takes a population (m, n) and returns
         its m values, so a vectorised objective (or a batch of simulations) sees whole
         generations. The budget sets the number of generations (``maxiter`` is not used), and a
         budget below two generations of the population shrinks the population instead."""
-        s = self.settings
-        popsize = max(1, min(s.popsize, budget // (2 * self.dim)))
+        popsize = max(1, min(self.settings.popsize, budget // (2 * self.dim)))
         if popsize * self.dim < 5:
             raise ConfigError(f"budget {budget} is too small for DE in {self.dim} dimensions "
                               f"(needs >= {2 * max(5, self.dim)})")
+        self._scipy(lambda X_t: evaluate(np.asarray(X_t).T), popsize, budget // (popsize * self.dim) + 1, batch=True)
+
+    def _scipy(self, fun: Callable, popsize: int, maxiter: int, batch: bool) -> None:
+        s = self.settings
         differential_evolution(
-            lambda X_t: evaluate(np.asarray(X_t).T),
+            fun,
             bounds=list(zip(self.lower, self.upper)),
             strategy=s.strategy,
-            maxiter=budget // (popsize * self.dim) + 1,
+            maxiter=maxiter,
             popsize=popsize,
             tol=s.tol,
             atol=0.0,
@@ -274,8 +263,9 @@ class DifferentialEvolution(DrivenOptimizer):
             rng=self.rng,
             polish=s.polish,
             init=self._initial_population(popsize),
-            vectorized=True,
-            updating="deferred",
+            # scipy evaluates a vectorised population only with deferred updating.
+            vectorized=batch,
+            updating="deferred" if batch else "immediate",
         )
 
 

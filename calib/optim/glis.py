@@ -217,6 +217,7 @@ class GLIS(AskTellOptimizer):
         self._Xs = np.zeros((0, self.dim))
         self._D2 = np.zeros((0, 0))
         self.model_: RBFModel | None = None
+        self._F_model = np.zeros(0)  # the (transformed) values model_ interpolates
         self.eps_ = s.eps
         self.ridge_ = s.ridge
         self._loo_at = 0
@@ -274,6 +275,7 @@ class GLIS(AskTellOptimizer):
         else:
             coef = rbf_coefficients(rbf_kernel(self._D2, self.eps_, s.rbf), F, self.ridge_, s.svd_tol)
         self.model_ = RBFModel(X=self._Xs.copy(), coef=coef, eps=self.eps_, kind=s.rbf, ridge=self.ridge_)
+        self._F_model = F
         return self.model_
 
     def _loo_due(self, n_samples: int) -> bool:
@@ -285,8 +287,8 @@ class GLIS(AskTellOptimizer):
     def acquisition_values(self, Xs: np.ndarray) -> np.ndarray:
         """Acquisition of the current fit at scaled points (m, n)."""
         s = self.settings
-        F = self.surrogate_values()
         model = self.model_ if self.model_ is not None else self.fit()
+        F = self._F_model
         return acquisition(
             Xs, model, F, s.delta, s.alpha, float(F.max() - F.min()),
             s.exploration_weights, s.uncertainty_weights,
@@ -295,7 +297,7 @@ class GLIS(AskTellOptimizer):
     def _propose(self) -> np.ndarray:
         s = self.settings
         model = self.fit()
-        F = self.surrogate_values()
+        F = self._F_model
         dF = float(F.max() - F.min())
 
         def fun(P: np.ndarray) -> np.ndarray:

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Any
 
 
-
 def describe_fmu(path: str | os.PathLike) -> dict[str, Any]:
     """Summary of an FMU for ``calib fmu inspect``; works without a binary for this platform."""
     from calib.plant.session import _variables, fmu_archive_names, fmu_provenance, read_description

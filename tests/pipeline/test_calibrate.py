@@ -78,7 +78,7 @@ def test_data_design_starts_at_distinct_encoded_training_optima(setup, stored):
     d = np.linalg.norm(Z0[:, None, :] - encoded[None, :, :], axis=2)
     assert np.all(d.min(axis=1) < 1e-12)
     assert len(np.unique(d.argmin(axis=1))) == 4
-    # and the initial design spreads out: no two of them share a k-means cluster's medoid.
+    # and no two initial points coincide (each is the medoid of a different k-means cluster).
     assert np.min(np.linalg.norm(Z0[:, None] - Z0[None], axis=2)[np.triu_indices(4, 1)]) > 0
 
 
