@@ -4,12 +4,15 @@
     python bench/episode.py --quick    # smoke: 5 random configurations, 1 repeat
 
 Prints, for the good configuration (N_p = 60, Ts = 20 ms) at theta_o: time per 40 s experiment
-(wall and this process's CPU), OSQP iterations per step, the share of the time inside OSQP's own
-solve (OSQP's info.solve_time), and whether iteration counts are identical between repeats;
+(wall and this thread's CPU), OSQP iterations per step, the share of the experiment's wall time
+inside OSQP's own solve (its info.solve_time summed over the steps, the cold start included) and
+inside OSQP at all (info.run_time: the vector updates and warm starts too), and whether iteration
+counts are identical between repeats;
 with OSQP 1.x defaults ("before") and calib's settings ("after"). Then the same over 50 random
 configurations over the full ranges, and J at theta_o for seeds 0, 1, 2 for the good
 configuration and the authors' warm-start vector. Targets (issue 4): <= 0.5 s per experiment at
 the good configuration on one core (aim 0.3 s), <= 15 % outside OSQP's solve, identical counts.
+Both shares are wall clock over wall clock: run it on a quiet machine.
 """
 
 from __future__ import annotations
@@ -44,20 +47,21 @@ def timed(family, x, theta=THETA_O, seed=0):
 def good_config(label, osqp, repeats):
     fam = CartPoleFamily(osqp=osqp, **TIMING)
     timed(fam, GOOD_X)  # build the QP structure and load the FMU once, as a worker would
-    walls, cpus, shares, its = [], [], [], []
+    walls, cpus, shares, osqp, its = [], [], [], [], []
     for _ in range(repeats):
         res, wall, cpu = timed(fam, GOOD_X)
         walls.append(wall)
         cpus.append(cpu)
-        shares.append(res.cost["osqp_solve_cpu"] / cpu)
+        shares.append(res.cost["osqp_solve_time"] / wall)
+        osqp.append(res.cost["osqp_run_time"] / wall)
         its.append(res.iterations)
     same = all(np.array_equal(its[0], i) for i in its)
     it = its[0]
     print(f"{label:7s} good config: cpu {np.median(cpus):.3f} s (min {min(cpus):.3f}), wall {np.median(walls):.3f} s, "
-          f"inside OSQP solve (cpu) {np.median(shares) * 100:.1f} %, iterations/step median {np.median(it):.0f} "
+          f"inside OSQP solve {np.median(shares) * 100:.1f} % (inside OSQP at all {np.median(osqp) * 100:.1f} %), iterations/step median {np.median(it):.0f} "
           f"mean {it.mean():.1f} max {it.max()}, identical between {repeats} runs: {same}, J {res.J:.4f}")
     return {"wall_s": float(np.median(walls)), "wall_min_s": float(min(walls)), "cpu_s": float(np.median(cpus)),
-            "osqp_share": float(np.median(shares)), "iter_median": float(np.median(it)), "iter_mean": float(it.mean()),
+            "osqp_share": float(np.median(shares)), "osqp_run_share": float(np.median(osqp)), "iter_median": float(np.median(it)), "iter_mean": float(it.mean()),
             "iter_max": int(it.max()), "identical": bool(same), "J": res.J}
 
 
@@ -69,7 +73,7 @@ def random_configs(n, seed):
         a, wall, cpu = timed(fam, x)
         b = fam.experiment(x, THETA_O, 0)
         run = a.iterations > 0
-        rows.append({"wall": wall, "cpu": cpu, "share": a.cost["osqp_solve_cpu"] / max(cpu, 1e-9),
+        rows.append({"wall": wall, "cpu": cpu, "share": a.cost["osqp_solve_time"] / max(wall, 1e-9),
                      "iter_median": float(np.median(a.iterations[run])) if run.any() else 0.0,
                      "stop": a.cost["stop_reason"] or "none", "T_stop": a.cost["stop_time"],
                      "identical": bool(np.array_equal(a.iterations, b.iterations) and a.J == b.J), "J": a.J})

@@ -48,7 +48,8 @@ class Plant(Protocol):
         ...
 
     def step(self, u: np.ndarray, dt: float) -> np.ndarray:
-        """Apply the input u over dt; return the outputs at the end of the step."""
+        """Apply the input u over dt; return the outputs at the end of the step as a new array
+        (the loop keeps it as the record of the next sample)."""
         ...
 
 
@@ -332,96 +333,124 @@ def run_experiment(
     meter = CostMeter(settings, Ts)
     limits = settings.y_limits
 
-    rec_t = np.arange(n_steps) * Ts
-    rec_y = np.full((n_steps, ny), np.nan)
-    rec_yt = np.full((n_steps, ny), np.nan)
-    rec_u = np.zeros((n_steps, nu))
-    rec_xh = np.full((n_steps, nx), np.nan)
-    rec_it = np.zeros(n_steps, dtype=np.int64)
-    rec_tc = np.zeros(n_steps)
+    # Per-sample records as lists of the loop's own fresh arrays and ints (an append is cheaper
+    # than a row store into a preallocated array), stacked once when the run ends.
+    rec_yt: list[np.ndarray] = []
+    rec_xh: list[np.ndarray] = []
+    rec_u: list[np.ndarray] = []
+    rec_it: list[int] = []
+    rec_wall: list[float] = []
     rec_status: list[str] = []
     info: dict[str, Any] = {"n_steps": n_steps}
-    solve_time = [0.0, 0.0]
+    controller: MPCController | None = None
+    n_var = 0
+    measured = settings.timing == "measured"
 
-    def result(k_end: int) -> ExperimentResult:
+    def result() -> ExperimentResult:
+        k_end = len(rec_yt)
+        y_true = np.array(rec_yt, dtype=float).reshape(k_end, ny)
         # The measurements once for the whole run: the same sums the loop made per sample.
-        np.add(rec_yt[:k_end], noise.v[:k_end], out=rec_y[:k_end])
-        meter.record(rec_y[:k_end], ref_all[:k_end], rec_tc[:k_end])
+        y = y_true + noise.v[:k_end]
+        it = np.array(rec_it, dtype=np.int64)
+        if measured:
+            t_calc = np.array(rec_wall, dtype=float)
+        else:
+            t_calc = timing.times(n_var, it) if len(it) else np.zeros(0)
+        if len(it) < k_end:  # the last sample stopped before its solve
+            it = np.concatenate([it, np.zeros(k_end - len(it), dtype=np.int64)])
+            t_calc = np.concatenate([t_calc, np.zeros(k_end - len(t_calc))])
+        meter.record(y, ref_all[:k_end], t_calc)
         cost = meter.breakdown()
-        it = rec_it[:k_end]
-        cost["solver_failures"] = int(sum(s not in ("solved", "not run") for s in rec_status[:k_end]))
+        cost["solver_failures"] = int(sum(s not in ("solved", "not run") for s in rec_status))
         cost["osqp_iterations_median"] = float(np.median(it)) if len(it) else 0.0
         cost["osqp_iterations_max"] = int(it.max()) if len(it) else 0
         cost["osqp_iterations_total"] = int(it.sum())
-        cost["osqp_solve_time"] = float(solve_time[0])
-        cost["osqp_solve_cpu"] = float(solve_time[1])
+        # Every solve, the untimed cold start included: it is time inside OSQP's solve too.
+        cost["osqp_solve_time"] = float(controller.solve_time_total) if controller else 0.0
+        cost["osqp_run_time"] = float(controller.run_time_total) if controller else 0.0
         return ExperimentResult(
-            cost=cost, time=rec_t[:k_end], y=rec_y[:k_end], y_true=rec_yt[:k_end], ref=ref_all[:k_end],
-            u=rec_u[:k_end], d=noise.d[:k_end], x_hat=rec_xh[:k_end], iterations=it,
-            compute_time=rec_tc[:k_end], status=rec_status[:k_end], info=info,
+            cost=cost, time=np.arange(k_end) * Ts, y=y, y_true=y_true, ref=ref_all[:k_end],
+            u=np.array(rec_u, dtype=float).reshape(k_end, nu), d=noise.d[:k_end],
+            x_hat=np.array(rec_xh, dtype=float).reshape(k_end, nx), iterations=it,
+            compute_time=t_calc, status=rec_status + ["not run"] * (k_end - len(rec_status)), info=info,
         )
 
     try:
-        y_true = np.asarray(plant.reset(), dtype=float)
+        y_true = np.array(plant.reset(), dtype=float)
     except SimulationError as exc:
         meter.stop(0.0, "crashed", f"plant failed at reset: {exc}")
-        return result(0)
+        return result()
 
     # The observer design is part of the experiment: a failed design stops it at t = 0,
     # scored on the first measurement.
     try:
         L = kalman_predictor_gain(design.Ad, design.C, np.diag(design.W_w), np.diag(design.W_v))
     except ObserverDesignError as exc:
-        rec_yt[0] = y_true
-        rec_status.append("not run")
+        rec_yt.append(y_true)
+        rec_xh.append(np.full(nx, np.nan))
+        rec_u.append(np.zeros(nu))
         meter.stop(0.0, "observer_failed", str(exc))
-        return result(1)
+        return result()
     observer = KalmanPredictor(design.Ad, design.Bd, design.C, L, design.x0_hat)
     controller = MPCController(mpc, design.Ad, design.Bd, design.C)
     n_var = controller.n_var
-    max_iter = timing.max_iterations(n_var, settings.compute_limit * Ts)
+    limit = settings.compute_limit * Ts
+    max_iter = timing.max_iterations(n_var, limit)
     controller.set_max_iter(min(max_iter, mpc.max_iter))
     info.update(n_var=n_var, n_con=controller.structure.m, max_iter=min(max_iter, mpc.max_iter))
+    # In model mode T_calc exceeds the limit exactly from this iteration count on, so the loop
+    # compares counts and T_calc is computed for the whole run at its end.
+    it_stop = timing.first_exceeding(n_var, limit)
+    it_stop = math.inf if measured or it_stop is None else it_stop
+    ny_p = ny * mpc.N_p
+    ref_flat = ref_all.ravel()
     # Cold start outside the loop and untimed, as the authors did (it costs 10-25x a warm solve).
-    controller.step(observer.x_hat, np.zeros(nu), ref_all[1 : 1 + mpc.N_p])
+    controller.step(observer.x_hat, np.zeros(nu), ref_flat[ny : ny + ny_p])
 
-    measured = settings.timing == "measured"
-    limit = settings.compute_limit * Ts
     u_applied = np.zeros(nu)
     perf = time.perf_counter if settings.clock == "wall" else time.thread_time
     v_all, d_all = noise.v, noise.d
+    x_hat = observer.x_hat
     for k in range(n_steps):
-        t = k * Ts
         y = y_true + v_all[k]
-        rec_yt[k], rec_xh[k], rec_u[k] = y_true, observer.x_hat, u_applied
+        rec_yt.append(y_true)
+        rec_xh.append(x_hat)
+        rec_u.append(u_applied)
         i = _first_outside(y.tolist(), limits)
         if i >= 0:
-            rec_status.append("not run")
+            t = k * Ts
             meter.stop(t, "output_limit", f"|y[{i}]| = {abs(y[i]):.4g} > {limits[i]:.4g} at t = {t:.3f} s")
-            return result(k + 1)
+            return result()
 
-        t0 = perf()
-        x_pred = observer.step(y, u_applied)
-        qp = controller.step(x_pred, u_applied, ref_all[k + 2 : k + 2 + mpc.N_p])
-        wall = perf() - t0
-        solve_time[0] += qp.solve_time
-        solve_time[1] += qp.cpu_time
-        t_calc = wall if measured else timing.time(n_var, qp.iterations)
-        rec_it[k], rec_tc[k] = qp.iterations, t_calc
+        if measured:
+            t0 = perf()
+        x_hat = observer.step(y, u_applied)
+        qp = controller.step(x_hat, u_applied, ref_flat[(k + 2) * ny : (k + 2) * ny + ny_p])
+        rec_it.append(qp.iterations)
         rec_status.append(qp.status)
-        if t_calc > limit:
+        if measured:
+            t_calc = perf() - t0
+            rec_wall.append(t_calc)
+            over = t_calc > limit
+        else:
+            over = qp.iterations >= it_stop
+        if over:
+            t = k * Ts
+            t_calc = t_calc if measured else timing.time(n_var, qp.iterations)
             meter.stop(t, "compute_time", f"step took {t_calc * 1e3:.3g} ms > {limit * 1e3:.3g} ms at t = {t:.3f} s")
-            return result(k + 1)
+            return result()
         if not qp.solved:
+            t = k * Ts
             meter.stop(t, "qp_failed", f"OSQP status {qp.status!r} at t = {t:.3f} s")
-            return result(k + 1)
+            return result()
         try:
             y_true = np.asarray(plant.step(u_applied + d_all[k], Ts), dtype=float)
         except SimulationError as exc:
+            t = k * Ts
             meter.stop(t, "crashed", f"plant failed at t = {t:.3f} s: {exc}")
-            return result(k + 1)
+            return result()
         u_applied = qp.u
-    return result(n_steps)
+    return result()
 
 
 # --- one experiment as a run directory ---------------------------------------------------------

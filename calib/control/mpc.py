@@ -17,7 +17,6 @@ Ts) and every step only rewrites the vectors q, l, u of one OSQP workspace.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -27,7 +26,6 @@ import scipy.sparse as sp
 
 from calib.errors import ConfigError
 
-_thread_time = time.thread_time
 
 OSQP_INFTY = 1e30
 """OSQP's infinity: bounds beyond it are clipped (infinite bounds never converge in 1.x updates)."""
@@ -305,8 +303,14 @@ class QPData:
             (d[cols], None if np.all(vals == 1.0) else vals, np.empty(len(vals)), bounds[:, rows].copy(), bounds[:, rows])
             for rows, cols, vals in _strided_runs(g_map)
         )
+        # The whole update as one flat list of ufunc calls with positional outputs.
+        calls = [(np.multiply, d_run, vals, q_run) for d_run, vals, q_run in q_ops]
+        for d_run, vals, shift, base, bounds_run in g_ops:
+            if vals is not None:
+                calls.append((np.multiply, d_run, vals, shift))
+            calls.append((np.add, base, d_run if vals is None else shift, bounds_run))
         object.__setattr__(self, "_d", d)
-        object.__setattr__(self, "_ops", (q_ops, g_ops))
+        object.__setattr__(self, "_calls", tuple(calls))
         object.__setattr__(self, "_bufs", (q, bounds[0], bounds[1]))
 
     def vectors(self, *parts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -316,16 +320,8 @@ class QPData:
         The arrays are buffers reused by the next call: copy them to keep them.
         """
         np.concatenate(parts, out=self._d)
-        q_ops, g_ops = self._ops
-        multiply, add = np.multiply, np.add
-        for d_run, vals, q_run in q_ops:
-            multiply(d_run, vals, out=q_run)
-        for d_run, vals, shift, base, bounds_run in g_ops:
-            if vals is None:
-                shift = d_run
-            else:
-                multiply(d_run, vals, out=shift)
-            add(base, shift, out=bounds_run)
+        for ufunc, a, b, out in self._calls:
+            ufunc(a, b, out)
         return self._bufs
 
 
@@ -404,8 +400,6 @@ class QPResult:
     iterations: int
     solve_time: float
     """OSQP's own solve time (its wall clock), s."""
-    cpu_time: float = 0.0
-    """This thread's CPU time spent in the solve call, s (unaffected by other processes)."""
 
     @property
     def solved(self) -> bool:
@@ -434,6 +428,10 @@ class MPCController:
         self._shift = (self.structure.z_shift, self.structure.y_shift) if settings.osqp.warm_start == "shift" else None
         self._z: np.ndarray | None = None
         self._y: np.ndarray | None = None
+        self.solve_time_total = 0.0
+        """OSQP's own solve time summed over every :meth:`step` of this workspace, s."""
+        self.run_time_total = 0.0
+        """OSQP's run time (its vector updates and warm starts plus the solves), summed likewise, s."""
 
     @property
     def n_var(self) -> int:
@@ -445,16 +443,17 @@ class MPCController:
 
     def step(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> QPResult:
         """Solve for initial state x_hat, last applied input u_prev and the reference preview
-        ``ref`` of shape (N_p, ny), one row per predicted sample (a C-contiguous slice is free)."""
+        ``ref``, a float array of shape (N_p, ny) with one row per predicted sample, or its
+        row-major flattening (a slice of a C-contiguous array is free either way)."""
         ext = self._ext
-        ext.update_data_vec(*self.data.vectors(x_hat, u_prev, np.asarray(ref, dtype=float).ravel()))
+        ext.update_data_vec(*self.data.vectors(x_hat, u_prev, ref.ravel()))
         if self._shift is not None and self._z is not None:
             z_shift, y_shift = self._shift
             ext.warm_start(self._z[z_shift], self._y[y_shift])
-        c0 = _thread_time()
         ext.solve()
-        cpu = _thread_time() - c0
         info = ext.info
+        self.solve_time_total += info.solve_time
+        self.run_time_total += info.run_time
         status = info.status
         if status == "solved" or status == "solved inaccurate":
             sol = ext.solution
@@ -463,4 +462,4 @@ class MPCController:
         else:
             self._z = self._y = None
             u0 = np.zeros(self.structure.nu)
-        return QPResult(u=u0, status=status, iterations=info.iter, solve_time=info.solve_time, cpu_time=cpu)
+        return QPResult(u=u0, status=status, iterations=info.iter, solve_time=info.solve_time)

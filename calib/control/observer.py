@@ -44,19 +44,16 @@ class KalmanPredictor:
 
     def __init__(self, Ad: np.ndarray, Bd: np.ndarray, Cd: np.ndarray, L: np.ndarray, x0: np.ndarray | None = None):
         self.A, self.B, self.C, self.L = Ad, Bd, Cd, L
-        # Precombined so one step is three small mat-vecs.
+        # [F B L] against the stacked [x; u; y]: one step is one mat-vec (this runs every sample).
         self._F = Ad - L @ Cd
+        self._M = np.hstack([self._F, np.atleast_2d(Bd), L])
+        self._v = np.empty(self._M.shape[1])
         self.x_hat = np.zeros(Ad.shape[0]) if x0 is None else np.array(x0, dtype=float)
-        self._term = np.empty(Ad.shape[0])
 
     def step(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Update with measurement y[k] and the input u[k] applied over [t_k, t_k+1); returns x_hat[k+1|k]
         (a new array: earlier estimates stay valid)."""
-        # F x + B u + L y in that order, written into buffers: the same sums as the expression,
-        # without its three temporaries (this runs every step).
-        x = np.dot(self._F, self.x_hat)
-        term = self._term
-        np.add(x, np.dot(self.B, u, out=term), out=x)
-        np.add(x, np.dot(self.L, y, out=term), out=x)
-        self.x_hat = x
+        v = self._v
+        np.concatenate((self.x_hat, u, y), out=v)
+        self.x_hat = x = self._M.dot(v)
         return x

@@ -51,12 +51,33 @@ class TimingModel:
         """Modelled compute time of one step, s."""
         return self.kappa * (self.c0 + self.c_it * n_var * iterations)
 
-    def max_iterations(self, n_var: int, limit: float) -> int:
-        """Smallest iteration count whose modelled time exceeds ``limit`` (at least 1)."""
+    def times(self, n_var: int, iterations: np.ndarray) -> np.ndarray:
+        """:meth:`time` of every entry of ``iterations``, bit for bit (the same operations in the same order)."""
+        return self.kappa * (self.c0 + self.c_it * n_var * np.asarray(iterations, dtype=float))
+
+    def first_exceeding(self, n_var: int, limit: float) -> int | None:
+        """Smallest iteration count >= 0 whose modelled time exceeds ``limit`` (None: none does).
+
+        Exact for the model as computed: the closed-form estimate is corrected with :meth:`time`
+        itself, so ``time(n_var, i) > limit`` holds exactly when ``i >= first_exceeding(...)``
+        (time is non-decreasing in i) and the loop can test iteration counts instead.
+        """
+        if self.time(n_var, 0) > limit:
+            return 0
         per_it = self.kappa * self.c_it * n_var
         if per_it <= 0:
-            return 1_000_000
-        return max(1, int(math.floor((limit - self.kappa * self.c0) / per_it)) + 1)
+            return None
+        i = max(1, int(math.floor((limit - self.kappa * self.c0) / per_it)) + 1)
+        while i > 1 and self.time(n_var, i - 1) > limit:
+            i -= 1
+        while not self.time(n_var, i) > limit:
+            i += 1
+        return i
+
+    def max_iterations(self, n_var: int, limit: float) -> int:
+        """Smallest iteration count whose modelled time exceeds ``limit`` (at least 1)."""
+        first = self.first_exceeding(n_var, limit)
+        return 1_000_000 if first is None else max(1, first)
 
     def to_dict(self) -> dict:
         return asdict(self)

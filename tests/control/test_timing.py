@@ -14,6 +14,24 @@ def test_model_and_iteration_cap():
     assert t.time(100, cap) > 0.01 >= t.time(100, cap - 1)
 
 
+def test_first_exceeding_is_exact_at_the_boundary():
+    """The loop stops on iteration counts in model mode: the count must agree with time() > limit
+    bit for bit, including limits that fall exactly on a modelled time (where a closed form
+    can round the wrong way)."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        t = TimingModel(c0=float(rng.uniform(0, 1e-4)), c_it=float(rng.uniform(1e-9, 1e-7)), kappa=float(rng.uniform(0.5, 10)))
+        n_var = int(rng.integers(10, 3000))
+        on_grid = t.time(n_var, int(rng.integers(0, 500)))
+        for limit in (on_grid, float(rng.uniform(0, 0.1))):
+            first = t.first_exceeding(n_var, limit)
+            counts = np.arange(0, (first or 0) + 3)
+            assert [t.time(n_var, int(i)) > limit for i in counts] == [bool(i >= first) for i in counts]
+            assert np.array_equal(t.times(n_var, counts), [t.time(n_var, int(i)) for i in counts])
+    assert TimingModel(c0=1.0).first_exceeding(100, 0.5) == 0
+    assert TimingModel(c0=1e-5, c_it=0.0).first_exceeding(100, 0.5) is None
+
+
 def test_fit_recovers_constants():
     rng = np.random.default_rng(0)
     n = rng.integers(50, 2000, 200)
