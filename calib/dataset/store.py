@@ -106,6 +106,10 @@ class RunStore:
             for part in (old_part, compared):
                 if "fmu_sha256" in part["problem"]:
                     part["problem"] = {k: v for k, v in dict(part["problem"]).items() if k != "fmu"}
+            # Datasets of calib versions that did not record the optimiser's defaults are
+            # compared on the options they name, as those versions did.
+            if "optimizer_settings" not in old_part["settings"]:
+                compared["settings"] = {k: v for k, v in compared["settings"].items() if k != "optimizer_settings"}
             diff = describe_difference(old_part, json.loads(json.dumps(compared, default=str)))
             if diff:
                 raise DataError(

@@ -67,6 +67,16 @@ class SweepSettings:
         return SweepSettings(optimizer, budget, self.keep, keep_failures, self.decimals, self.retries,
                              dict(self.optimizer_options))
 
+    def optimizer_settings(self) -> dict[str, Any]:
+        """Every setting of the (resolved) optimiser, defaults included, as the manifest records
+        them: a resumed sweep is compared on these, so a default changed by a newer calib is
+        refused by name instead of silently mixing two optimisers in one dataset."""
+        from calib.optim.base import settings_dict, settings_from_mapping
+        from calib.optim.registry import settings_class
+
+        name = str(self.optimizer)
+        return settings_dict(settings_from_mapping(settings_class(name), self.optimizer_options, owner=name))
+
 
 @dataclass
 class SweepProgress:
@@ -179,7 +189,7 @@ def run_sweep(
     try:
         resumed = store.open(
             problem=_family_description(family),
-            settings=asdict(settings),
+            settings={**asdict(settings), "optimizer_settings": settings.optimizer_settings()},
             plan=sweep_plan,
             seeds={"sweep": int(seed), "plants": "numpy SeedSequence(sweep, spawn_key=(instance,)), 2 words: optimiser, evaluations"},
             extra={"executor": executor.describe()},

@@ -97,6 +97,26 @@ def test_changed_sweep_is_refused_with_what_differs(reference):
         run_sweep({"name": "rosenbrock", "options": {"n": 5}}, out, n=5, seed=3, settings=SETTINGS, workers=1)
 
 
+def test_optimizer_defaults_are_recorded_and_compared(tmp_path):
+    """A dataset records every optimiser setting, so a default changed by a later calib version
+    (simulated by editing the record) is refused by name; a dataset from a version that did not
+    record them resumes as before."""
+    out = tmp_path / "run"
+    glis = SweepSettings(optimizer="glis", keep=5, budget=12)
+    run_sweep(PROBLEM, out, n=2, seed=3, settings=glis, workers=1)
+    path = out / "manifest.json"
+    manifest = json.loads(path.read_text())
+    recorded = manifest["settings"]["optimizer_settings"]
+    assert recorded["delta"] == 0.5 and recorded["transform"] == "none" and manifest["settings"]["optimizer_options"] == {}
+    manifest["settings"]["optimizer_settings"]["delta"] = 0.1
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(DataError, match=r"settings.optimizer_settings.delta: 0.1 -> 0.5"):
+        run_sweep(PROBLEM, out, n=2, seed=3, settings=glis, workers=1)
+    del manifest["settings"]["optimizer_settings"]
+    path.write_text(json.dumps(manifest))
+    assert run_sweep(PROBLEM, out, n=2, seed=3, settings=glis, workers=1).resumed == 2
+
+
 def test_other_optimizers_and_require_complete(tmp_path):
     summary = run_sweep(PROBLEM, tmp_path / "r", n=2, seed=0, settings=SweepSettings(optimizer="random", keep=10, budget=40), workers=1)
     assert summary.evaluations == 80
