@@ -184,8 +184,8 @@ def run_protocol(
 ) -> dict[str, Any]:
     """Run (or resume) a whole benchmark protocol into ``out``; returns the results table.
 
-    ``scheduler``/``dask_workers`` send the meta-dataset sweep (the expensive part) to a Dask
-    cluster; the validations run on local processes.
+    ``scheduler``/``dask_workers`` send the meta-dataset sweep and the validations (every plant
+    of every stage) to a Dask cluster; the embeddings train in this process.
     """
     from calib.dataset import SweepSettings, run_sweep
     from calib.validate import validate
@@ -206,16 +206,16 @@ def run_protocol(
     extra = [f"{how}={models[kind]}" for how, _, kind in (e.partition("=") for e in p.latent_searches)]
     log(f"[3/4] methods on {p.test_plants} held-out test plants, budget {p.budget}")
     base = comparison_settings(p, tuple(extra))
-    validate(ae, out / "test", base, workers=workers)
+    validate(ae, out / "test", base, workers=workers, scheduler=scheduler, dask_workers=dask_workers)
     table = results_table(out / "test", p.budgets)
     if p.bound_plants:
         log(f"[4/4] bound of Theorem 1 on m = {p.bound_plants} further plants")
-        validate(ae, out / "bound", bound_settings(p), workers=workers)
+        validate(ae, out / "bound", bound_settings(p), workers=workers, scheduler=scheduler, dask_workers=dask_workers)
     if p.outside_plants:
         log(f"[4/4] generalisation: {p.outside_plants} plants up to 10 % outside the training box")
         outside = replace(base, plants=p.outside_plants, seed=p.seed + 3000, methods=("meta-glis",) + tuple(
             m for m in p.methods if m == "glis"), extra_models=(), outside=0.1)
-        validate(ae, out / "outside", outside, workers=workers)
+        validate(ae, out / "outside", outside, workers=workers, scheduler=scheduler, dask_workers=dask_workers)
         table["outside"] = results_table(out / "outside", p.budgets)
     write_json(out / "results.json", table)
     return table

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
+from calib.dataset.executors import Crash, make_executor
 from calib.errors import BoundError, ConfigError, DataError
 from calib.history import drive
 from calib.manifest import read_manifest, write_json, write_manifest
@@ -346,10 +347,18 @@ def validate(
     problem: Mapping[str, Any] | None = None,
     dataset_dir: str | Path | None = None,
     workers: int | None = None,
+    scheduler: str | None = None,
+    dask_workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     thetas: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) a validation and write it to ``out_dir``; returns the bounds."""
+    """Run (or resume) a validation and write it to ``out_dir``; returns the bounds.
+
+    Plants run on ``workers`` local processes, or on a Dask cluster (``scheduler`` address or
+    ``dask_workers`` local workers; the model and dataset directories must be readable there).
+    A plant whose worker process dies on every attempt is reported after the others are saved
+    (DataError); rerunning the same command retries it.
+    """
     model_dir = Path(model_dir)
     if settings.require_bound and order_statistic_index(settings.plants, settings.alpha, settings.delta) > settings.plants:
         need = minimum_validation_size(settings.alpha, settings.delta)
@@ -418,7 +427,11 @@ def validate(
     done = settings.plants - len(todo)
     if progress:
         progress(done, settings.plants)
-    for task, frame in _map(run_plant, tasks, workers):
+    crashed: dict[int, str] = {}
+    for task, frame in _outcomes(tasks, workers, scheduler, dask_workers):
+        if isinstance(frame, Crash):
+            crashed[task["plant"]] = frame.reason
+            continue
         traj = frame.attrs.pop("trajectories", None)
         if traj is not None and len(traj):
             _write_part(parts / f"traj-{task['plant']:05d}.parquet", traj)
@@ -426,6 +439,12 @@ def validate(
         done += 1
         if progress:
             progress(done, settings.plants)
+    if crashed:
+        first = min(crashed)
+        raise DataError(
+            f"validation plant(s) {sorted(crashed)} crashed their worker process (plant {first}: {crashed[first]}); "
+            f"the other plants are saved in {out}: rerun the same command to retry"
+        )
     return summarise(out)
 
 
@@ -455,27 +474,26 @@ def _write_part(path: Path, frame: pd.DataFrame) -> None:
     os.replace(tmp, path)
 
 
-def _map(fn: Callable, tasks: list[dict], workers: int | None) -> Iterable[tuple[dict, Any]]:
-    """Yield (task, result) as tasks finish; in-process when one worker suffices."""
-    workers = os.cpu_count() or 1 if workers is None or workers <= 0 else workers
-    if workers == 1 or len(tasks) <= 1:
-        for t in tasks:
-            yield t, fn(t)
-        return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+def _outcomes(tasks: list[dict], workers: int | None, scheduler: str | None,
+              dask_workers: int | None) -> Iterable[tuple[dict, Any]]:
+    """Yield (task, frame or Crash) as plants finish: in this process when one worker suffices,
+    else on the sweep's executors (a local pool that survives a dying worker, or Dask)."""
+    distributed = scheduler is not None or dask_workers is not None
+    if not distributed:
+        workers = os.cpu_count() or 1 if workers is None or workers <= 0 else workers
+        if workers == 1 or len(tasks) <= 1:
+            for t in tasks:
+                yield t, run_plant(t)
+            return
+        workers = min(workers, len(tasks))
+    executor = make_executor(workers=None if distributed else workers, scheduler=scheduler, dask_workers=dask_workers)
+    for item in executor.run(tasks, fn=run_plant, key=_plant_number):
+        if item is not None:
+            yield item[0], item[1]
 
-    # The sweep executor's worker set-up: one BLAS thread (set before the workers start), Ctrl-C
-    # left to the driver, and workers that exit when the driver dies instead of running on.
-    from calib.dataset.executors import _init_worker, _thread_env
 
-    with _thread_env(), ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp.get_context("spawn"),
-                                            initializer=_init_worker, initargs=(os.getpid(),)) as pool:
-        futures = {pool.submit(fn, t): t for t in tasks}
-        for fut in as_completed(futures):
-            # Pop finished futures: each holds its plant's whole history until released.
-            yield futures.pop(fut), fut.result()
-            del fut
+def _plant_number(task: Mapping[str, Any]) -> int:
+    return int(task["plant"])
 
 
 def load_history(run_dir: str | Path) -> pd.DataFrame:

@@ -31,6 +31,8 @@ def validate(
     glis_delta: Annotated[float, typer.Option(help="GLIS exploration weight in x and z.")] = 0.1,
     rbf_epsilon: Annotated[float, typer.Option(help="GLIS RBF shape parameter.")] = 1.0,
     workers: Annotated[int, typer.Option(help="Parallel worker processes (0: all cores).")] = 0,
+    scheduler: Annotated[Optional[str], typer.Option(help="Run the plants on an existing Dask cluster at this address, e.g. tcp://host:8786 (the model and dataset directories must be readable there).")] = None,
+    dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many worker processes.")] = None,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="Run even when m is too small for the bound (report the gaps only).")] = False,
 ) -> None:
     """Validate a latent space on m new plants: Psi, its empirical CDF and the bound of Theorem 1."""
@@ -44,7 +46,8 @@ def validate(
     )
     with progress_bar() as bar:
         task = bar.add_task("validation plants", total=plants, status="")
-        bounds = run_validation(model_dir, out, settings, dataset_dir=dataset, workers=workers,
+        bounds = run_validation(model_dir, out, settings, dataset_dir=dataset, workers=workers or None,
+                                scheduler=scheduler, dask_workers=dask_workers,
                                 progress=lambda done, total: bar.update(task, completed=done))
     for name, entry in bounds.items():
         b = entry["bound"]

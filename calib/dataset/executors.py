@@ -7,7 +7,8 @@ the sweep loop can refresh its progress display. The sweep loop that stores resu
 same for both executors.
 
 Workers receive :class:`~calib.dataset.task.PlantTask` objects (specs and plain arrays), build
-the family once per process and run with one BLAS/OpenMP thread each.
+the family once per process and run with one BLAS/OpenMP thread each. ``run(tasks, fn, key)``
+runs any picklable per-plant function the same way (the validations use it).
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ import contextlib
 import os
 from collections import deque
 from dataclasses import dataclass
-from typing import Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
-from calib.dataset.task import PlantResult, PlantTask, run_plant
+from calib.dataset.task import PlantTask, run_plant
 from calib.errors import ConfigError
 
 THREAD_ENV = {
@@ -37,6 +38,10 @@ TICK = 1.0
 
 PRELOAD = ["calib.dataset.task", "calib.problems", "numpy", "pandas", "pyarrow.parquet", "scipy.optimize"]
 """Modules the local pool's fork server imports once for all its workers."""
+
+
+def _instance(task: PlantTask) -> int:
+    return task.instance
 
 
 @dataclass(frozen=True)
@@ -127,7 +132,10 @@ class LocalExecutor:
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=context, initializer=_init_worker,
                                    initargs=(os.getpid(),))
 
-    def run(self, tasks: Iterable[PlantTask]) -> Iterator[tuple[PlantTask, PlantResult | Crash, int] | None]:
+    def run(self, tasks: Iterable[Any], fn: Callable[[Any], Any] = run_plant,
+            key: Callable[[Any], int] = _instance) -> Iterator[tuple[Any, Any, int] | None]:
+        """Yield (task, fn(task) or a Crash, attempts) as tasks finish, None at every idle tick.
+        ``key`` names a task in the crash bookkeeping (a plant number)."""
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
@@ -143,7 +151,7 @@ class LocalExecutor:
                     source, limit = (suspects, 1) if suspects else (queue, self.workers)
                     while source and len(inflight) < limit:
                         try:
-                            future = pool.submit(run_plant, source[0])
+                            future = pool.submit(fn, source[0])
                         except BrokenProcessPool:
                             break  # a running plant just killed the pool; handled below
                         inflight[future] = source.popleft()
@@ -160,10 +168,10 @@ class LocalExecutor:
                         task = inflight.pop(future)
                         error = future.exception()
                         if error is None:
-                            yield task, future.result(), crashes.get(task.instance, 0) + 1
+                            yield task, future.result(), crashes.get(key(task), 0) + 1
                         elif isinstance(error, BrokenProcessPool):
                             crashed.append(task)
-                            last_error[task.instance] = str(error) or "worker process died"
+                            last_error[key(task)] = str(error) or "worker process died"
                         else:
                             raise error
                     if not crashed:
@@ -172,12 +180,12 @@ class LocalExecutor:
                     pool = self._pool()
                     if len(crashed) == 1:
                         task = crashed[0]
-                        crashes[task.instance] = crashes.get(task.instance, 0) + 1
-                        if crashes[task.instance] > self.retries:
+                        k = key(task)
+                        crashes[k] = crashes.get(k, 0) + 1
+                        if crashes[k] > self.retries:
                             yield task, Crash(
-                                f"worker process died {crashes[task.instance]} times running this plant "
-                                f"({last_error[task.instance]})"
-                            ), crashes[task.instance]
+                                f"worker process died {crashes[k]} times running this plant ({last_error[k]})"
+                            ), crashes[k]
                         else:
                             suspects.append(task)
                     else:
@@ -260,7 +268,9 @@ class DaskExecutor:
             with cluster, Client(cluster) as client:
                 yield client
 
-    def run(self, tasks: Iterable[PlantTask]) -> Iterator[tuple[PlantTask, PlantResult | Crash, int] | None]:
+    def run(self, tasks: Iterable[Any], fn: Callable[[Any], Any] = run_plant,
+            key: Callable[[Any], int] = _instance) -> Iterator[tuple[Any, Any, int] | None]:
+        """As :meth:`LocalExecutor.run`; a task and its result travel to and from the workers by pickle."""
         from distributed import wait
         from distributed.scheduler import KilledWorker
 
@@ -270,7 +280,7 @@ class DaskExecutor:
         with _thread_env(), self._client() as client:
             client.register_plugin(_warm_plugin())
             futures = {
-                client.submit(run_plant, task, key=f"plant-{task.instance}-{os.urandom(4).hex()}", pure=False): task
+                client.submit(fn, task, key=f"plant-{key(task)}-{os.urandom(4).hex()}", pure=False): task
                 for task in tasks
             }
             while futures:

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from calib.bounds import gap_bound, performance_gap
-from calib.errors import BoundError, ConfigError
+from calib.errors import BoundError, ConfigError, DataError
 from calib.validate import ValidationSettings, validate
 
 SMALL = dict(plants=4, seed=1000, budget=12, glis_budget=12, reference="de", reference_budget=600,
@@ -81,3 +81,48 @@ def test_outside_plants_lie_beyond_the_box_but_within_the_margin():
     assert th.shape == (200, 4)
     assert not space.contains(th).any()
     assert space.contains(th, tol=0.1 + 1e-12).all()
+
+
+def test_a_dask_cluster_gives_the_same_validation(val, rosen_run, tmp_path):
+    """The same plants on a real local Dask cluster (two worker processes) as in this process."""
+    out, _, s = val
+    validate(rosen_run["pca"], tmp_path / "dask", s, dask_workers=2)
+    cols = ["plant", "method", "best_f", "evals", "failures"]
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "dask" / "final.parquet")[cols],
+                                  pd.read_parquet(out / "final.parquet")[cols])
+
+
+@pytest.fixture
+def faulty_model(tmp_path, monkeypatch):
+    """A PCA model of the faulty test family (tests/dataset/faulty_family.py), importable by workers."""
+    import os
+    from pathlib import Path
+
+    from calib.dataset import SweepSettings, run_sweep
+    from calib.embed.fit import train_model
+
+    here = Path(__file__).parents[1] / "dataset"
+    monkeypatch.syspath_prepend(str(here))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(here), os.environ.get("PYTHONPATH", "")]))
+    from faulty_family import write_plan
+
+    spec = {"name": "faulty_family:make", "options": {"marker_dir": str(tmp_path), "delay": 0.0}}
+    plan = write_plan(tmp_path / "plan.csv", [(0, 0.1), (0, -0.3), (0, 0.5), (0, 0.7)])
+    run_sweep(spec, tmp_path / "data", plan="table", plan_file=plan, workers=1,
+              settings=SweepSettings(optimizer="random", budget=12, keep=5))
+    train_model(tmp_path / "data", tmp_path / "model", kind="pca", settings={"latent_dim": 1})
+    return tmp_path / "model"
+
+
+def test_a_plant_that_kills_its_worker_is_retried_or_reported_after_the_others(faulty_model, tmp_path):
+    s = ValidationSettings(plants=4, seed=1000, budget=4, glis_budget=4, reference="de", reference_budget=40,
+                           methods=("meta-glis",), n_initial=2, require_bound=False)
+    # Plant 1 is SIGKILLed on its first attempt only (retried, then fine); plant 2 exits every time.
+    thetas = np.array([[0, 0.2], [3, 0.4], [1, -0.2], [0, -0.6]])
+    out = tmp_path / "v"
+    with pytest.raises(DataError, match=r"validation plant\(s\) \[2\] crashed their worker process .*rerun the same command"):
+        validate(faulty_model, out, s, thetas=thetas, workers=2)
+    assert sorted(p.name for p in (out / "parts").glob("plant-*.parquet")) == [
+        "plant-00000.parquet", "plant-00001.parquet", "plant-00003.parquet"]
+    assert (tmp_path / "killed-0.400000").is_file()
+    assert not (out / "final.parquet").exists()
