@@ -37,7 +37,7 @@ class OSQPOptions:
 
     OSQP 1.x defaults (adaptive-rho interval 50, termination checked every 25 iterations and a
     duality-gap test) give ~179 iterations per solve on the cart-pole; these give a median of
-    15 at N_p = 60, Ts = 20 ms with the shifted warm start (see ``bench/episode.py``).
+    10 (mean 11.5) at N_p = 60, Ts = 20 ms with the shifted warm start (see ``bench/episode.py``).
     """
 
     rho: float = 0.1
