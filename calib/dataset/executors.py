@@ -176,6 +176,10 @@ class LocalExecutor:
                             raise error
                     if not crashed:
                         continue
+                    # The broken pool SIGTERMs its surviving workers and joins them; kill them
+                    # outright first, so the join never waits on one that is slow to die.
+                    for process in list(getattr(pool, "_processes", {}).values()):
+                        process.kill()
                     pool.shutdown(wait=True, cancel_futures=True)
                     pool = self._pool()
                     if len(crashed) == 1:
