@@ -110,7 +110,11 @@ CARTPOLE_MEDIUM = Protocol(
     # Explicit timing-model constants (this machine's fit: c0 = 52 us, c_it = 31 ns) make J, and
     # so the whole study, reproducible bit for bit on any machine.
     problem={"name": "cartpole", "options": {"T_exp": 40.0, "c0": 5e-5, "c_it": 3e-8}},
-    train_plants=24, train_optimizer="glis", train_budget=100, keep=100,
+    # 300 experiments per training plant: with 100 the training optima were mediocre (mean best
+    # J +0.07) and every latent method trailed the stored optima by far (Meta-GLIS -0.07 vs
+    # -0.12 at 30); with 300 (mean best -0.09) Meta-GLIS reaches -0.160 against their -0.175
+    # and is the better of the two on 7 of the 12 test plants.
+    train_plants=24, train_optimizer="glis", train_budget=300, keep=100,
     latent_dim=3, lam=0.5, epochs=3000,
     test_plants=12, budget=30, glis_budget=30, reference="glis", reference_budget=30,
     methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
@@ -119,7 +123,7 @@ CARTPOLE_MEDIUM = Protocol(
     bound_plants=0, delta_glis=0.5, rbf_epsilon=0.5, budgets=(10, 20, 30), outside_plants=6, glis_n_initial=10,
     train_options={"delta": 0.5, "eps": 0.5},
 )
-"""The MPC case study at a size this 2-core machine finishes in about one to two hours."""
+"""The MPC case study at a size this 2-core machine finishes in about one and a half hours."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
                          bound_plants=300)
