@@ -47,21 +47,21 @@ def timed(family, x, theta=THETA_O, seed=0):
 def good_config(label, osqp, repeats):
     fam = CartPoleFamily(osqp=osqp, **TIMING)
     timed(fam, GOOD_X)  # build the QP structure and load the FMU once, as a worker would
-    walls, cpus, shares, osqp, its = [], [], [], [], []
+    walls, cpus, shares, run_shares, its = [], [], [], [], []
     for _ in range(repeats):
         res, wall, cpu = timed(fam, GOOD_X)
         walls.append(wall)
         cpus.append(cpu)
         shares.append(res.cost["osqp_solve_time"] / wall)
-        osqp.append(res.cost["osqp_run_time"] / wall)
+        run_shares.append(res.cost["osqp_run_time"] / wall)
         its.append(res.iterations)
     same = all(np.array_equal(its[0], i) for i in its)
     it = its[0]
     print(f"{label:7s} good config: cpu {np.median(cpus):.3f} s (min {min(cpus):.3f}), wall {np.median(walls):.3f} s, "
-          f"inside OSQP solve {np.median(shares) * 100:.1f} % (inside OSQP at all {np.median(osqp) * 100:.1f} %), iterations/step median {np.median(it):.0f} "
+          f"inside OSQP solve {np.median(shares) * 100:.1f} % (inside OSQP at all {np.median(run_shares) * 100:.1f} %), iterations/step median {np.median(it):.0f} "
           f"mean {it.mean():.1f} max {it.max()}, identical between {repeats} runs: {same}, J {res.J:.4f}")
     return {"wall_s": float(np.median(walls)), "wall_min_s": float(min(walls)), "cpu_s": float(np.median(cpus)),
-            "osqp_share": float(np.median(shares)), "osqp_run_share": float(np.median(osqp)), "iter_median": float(np.median(it)), "iter_mean": float(it.mean()),
+            "osqp_share": float(np.median(shares)), "osqp_run_share": float(np.median(run_shares)), "iter_median": float(np.median(it)), "iter_mean": float(it.mean()),
             "iter_max": int(it.max()), "identical": bool(same), "J": res.J}
 
 

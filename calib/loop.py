@@ -355,7 +355,7 @@ def run_experiment(
         if measured:
             t_calc = np.array(rec_wall, dtype=float)
         else:
-            t_calc = timing.times(n_var, it) if len(it) else np.zeros(0)
+            t_calc = timing.times(n_var, it)
         if len(it) < k_end:  # the last sample stopped before its solve
             it = np.concatenate([it, np.zeros(k_end - len(it), dtype=np.int64)])
             t_calc = np.concatenate([t_calc, np.zeros(k_end - len(t_calc))])

@@ -45,8 +45,7 @@ class KalmanPredictor:
     def __init__(self, Ad: np.ndarray, Bd: np.ndarray, Cd: np.ndarray, L: np.ndarray, x0: np.ndarray | None = None):
         self.A, self.B, self.C, self.L = Ad, Bd, Cd, L
         # [F B L] against the stacked [x; u; y]: one step is one mat-vec (this runs every sample).
-        self._F = Ad - L @ Cd
-        self._M = np.hstack([self._F, np.atleast_2d(Bd), L])
+        self._M = np.hstack([Ad - L @ Cd, np.atleast_2d(Bd), L])
         self._v = np.empty(self._M.shape[1])
         self.x_hat = np.zeros(Ad.shape[0]) if x0 is None else np.array(x0, dtype=float)
 

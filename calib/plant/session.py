@@ -634,24 +634,9 @@ class FMUPlant:
         """One controller step: set inputs, advance ``dt``, return outputs; the closed loop's hot path."""
         if self._state != "initialized":
             self._require_initialized()
-        if self.fmi_version != 2:
-            self.set_real(inputs, values)
-            self._step(dt)
-            return self.get_real(outputs)
-        # FMI 2: set_real, _step and get_real inlined, three Python calls fewer per sample.
-        inputs.values[:] = values
-        c = self._component
-        status = self._c_set(c, inputs._vr_ptr, inputs._n, inputs._val_ptr)
-        if status > _WARNING:
-            self._fail("set", status)
-        status = self._c_step(c, self.time, dt, 1)
-        if status > _WARNING:
-            self._fail("doStep", status, time=self.time)
-        self.time += dt
-        status = self._c_get(c, outputs._vr_ptr, outputs._n, outputs._val_ptr)
-        if status > _WARNING:
-            self._fail("get", status)
-        return outputs.values.copy()
+        self.set_real(inputs, values)
+        self._step(dt)
+        return self.get_real(outputs)
 
     # -- internals -----------------------------------------------------------------------------------
 
