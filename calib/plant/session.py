@@ -14,7 +14,6 @@ C functions directly with preallocated arrays.
 
 from __future__ import annotations
 
-import atexit
 import ctypes
 import difflib
 import hashlib
@@ -192,22 +191,18 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-# Extraction is shared per process: (resolved path, mtime, size) -> (folder, pid), removed at
-# exit by the process that made it (a forked worker must not delete its parent's folder).
+# Extraction is shared per process: (resolved path, mtime, size) -> (folder, pid).
 _EXTRACTED: dict[tuple[str, int, int], tuple[str, int]] = {}
 
 
-def _cleanup_extracted() -> None:
-    for folder, pid in _EXTRACTED.values():
-        if pid == os.getpid():
-            shutil.rmtree(folder, ignore_errors=True)
-    _EXTRACTED.clear()
-
-
-atexit.register(_cleanup_extracted)
+def _remove_extracted(folder: str, pid: int) -> None:
+    if os.getpid() == pid:  # a forked child must not delete its parent's folder
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _extract(path: Path) -> str:
+    from multiprocessing.util import Finalize
+
     from fmpy import extract
 
     st = path.stat()
@@ -216,6 +211,10 @@ def _extract(path: Path) -> str:
     if not folder or not os.path.isdir(folder):
         folder = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="calib-fmu-"))
         _EXTRACTED[key] = (folder, os.getpid())
+        # Not atexit: a pool's worker processes leave through os._exit, which skips it (every
+        # sweep left one folder per worker behind). multiprocessing runs its finalizers at the
+        # exit of its own workers and, from its own atexit hook, of the main process.
+        Finalize(None, _remove_extracted, args=(folder, os.getpid()), exitpriority=0)
     return folder
 
 

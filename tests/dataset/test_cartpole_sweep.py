@@ -39,3 +39,23 @@ def test_cartpole_sweep_stores_rows_with_cost_breakdown(tmp_path):
     (out / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(DataError, match="problem.fmu_sha256"):
         run_sweep(problem, out, n=2, seed=4, settings=settings, workers=1)
+
+
+def test_sweep_workers_remove_their_extracted_fmus(tmp_path):
+    """Every worker extracts the FMU into the temp folder once; none is left when the run ends
+    (workers leave through os._exit, which skips atexit: each used to leave its folder)."""
+    import os
+    import subprocess
+    import sys
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    code = (
+        "from calib.dataset import SweepSettings, run_sweep\n"
+        f"run_sweep({{'name': 'cartpole', 'options': {{'T_exp': 1.0}}}}, {str(tmp_path / 'run')!r}, n=3, seed=4,\n"
+        "          settings=SweepSettings(optimizer='random', budget=2, keep=2), workers=2)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], env={**os.environ, "TMPDIR": str(tmp)}, check=True,
+                   capture_output=True, timeout=600)
+    assert dataset_info(tmp_path / "run")["done"] == 3
+    assert sorted(p.name for p in tmp.iterdir() if p.name.startswith("calib-fmu-")) == []
