@@ -78,6 +78,10 @@ class Protocol:
     """Plants drawn up to 10 % beyond the training box (generalisation check; 0: none)."""
     train_options: Mapping[str, Any] = field(default_factory=dict)
     """Settings of the per-plant optimiser of the sweep (e.g. GLIS delta and eps)."""
+    transfer: bool = False
+    """Run the transfer pass on the meta-dataset (calib.dataset.transfer) before the embeddings."""
+    transfer_nearest: int | None = None
+    """Plants whose best points each plant tries in the transfer pass (None: every other plant)."""
 
 
 ROSENBROCK_PAPER = Protocol(
@@ -151,9 +155,14 @@ PROTOCOLS: dict[str, Protocol] = {
 
 def _model(dataset: Path, out: Path, kind: str, p: Protocol) -> Path:
     from calib.embed.fit import train_model
+    from calib.manifest import read_manifest
 
     if (out / "model.json").is_file():
-        return out
+        fitted = read_manifest(out, "model").get("inputs", {}).get("dataset_transfer")
+        if fitted == read_manifest(dataset, "dataset").get("transfer"):
+            return out
+        # Fitted before the dataset's transfer pass: its training points are no longer the
+        # dataset's K best. Refit (a validation of the old model then refuses to resume).
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":
         settings["epochs"] = p.epochs
@@ -207,6 +216,13 @@ def run_protocol(
               scheduler=scheduler, dask_workers=dask_workers,
               settings=SweepSettings(optimizer=p.train_optimizer, budget=p.train_budget, keep=p.keep,
                                      optimizer_options=dict(p.train_options)))
+    if p.transfer:
+        from calib.dataset.transfer import transfer_optima
+
+        others = "every other plant" if p.transfer_nearest is None else f"the {p.transfer_nearest} nearest plants"
+        log(f"[1/4] transfer pass: each plant tries the best point of {others}")
+        transfer_optima(out / "dataset", nearest=p.transfer_nearest, workers=workers, scheduler=scheduler,
+                        dask_workers=dask_workers)
     kinds = ["autoencoder"] + sorted({e.partition("=")[2] for e in p.latent_searches} - {"autoencoder"})
     log(f"[2/4] embeddings with n_z = {p.latent_dim}: {', '.join(kinds)}")
     models = {k: _model(out / "dataset", out / f"model-{k}", k, p) for k in kinds}

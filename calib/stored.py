@@ -61,8 +61,12 @@ class StoredOptima:
         return order
 
     def ordered_for(self, theta: np.ndarray | None) -> np.ndarray:
-        """Every stored point: the best of each plant first, nearest plant (normalised theta) first."""
-        return self.best_x[:, self.plant_order(theta)].reshape(-1, self.best_x.shape[2])
+        """Every distinct stored point: the best of each plant first, nearest plant (normalised
+        theta) first. A point stored by several plants (after a transfer pass, one plant's
+        optimum is often the best point of others too) comes once, where it first appears."""
+        points = self.best_x[:, self.plant_order(theta)].reshape(-1, self.best_x.shape[2])
+        _, first = np.unique(points, axis=0, return_index=True)
+        return points[np.sort(first)]
 
     def mean(self) -> np.ndarray:
         return self.best_x[0].mean(axis=0)

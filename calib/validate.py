@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
-from calib.dataset.executors import Crash, make_executor
+from calib.dataset.executors import Crash, run_tasks
 from calib.errors import BoundError, ConfigError, DataError
 from calib.history import drive
 from calib.manifest import read_manifest, write_json, write_manifest
@@ -395,6 +395,7 @@ def validate(
     out = Path(out_dir)
     parts = out / "parts"
     key = fingerprint({"settings": settings.to_dict(), "spec": spec, "model": str(model_dir.resolve()), "thetas": thetas.tolist()})
+    model_sha = _model_sha256(model_dir)
     manifest_path = out / "manifest.json"
     if manifest_path.is_file():
         old = read_manifest(out, "validation")
@@ -402,6 +403,12 @@ def validate(
             diffs = [k for k in settings.to_dict() if old.get("settings", {}).get(k) != settings.to_dict()[k]]
             what = f"settings differ in {diffs}" if diffs else "the problem, model or plants differ"
             raise ConfigError(f"{out} holds another validation ({what}); use a new --out directory")
+        started_with = old.get("inputs", {}).get("model_sha256")
+        if started_with is not None and started_with != model_sha:
+            raise ConfigError(
+                f"{out} holds a validation of another fit of the model in {model_dir} (the model was refitted "
+                "since, its files changed): use a new --out directory"
+            )
     parts.mkdir(parents=True, exist_ok=True)
     _check_writable(parts)
     write_manifest(
@@ -410,7 +417,8 @@ def validate(
         settings=settings.to_dict(),
         seeds={"plants": settings.seed},
         problem=family.describe() if hasattr(family, "describe") else {"spec": spec},
-        inputs={"model_dir": str(model_dir), "dataset_dir": None if dataset_dir is None else str(dataset_dir)},
+        inputs={"model_dir": str(model_dir), "dataset_dir": None if dataset_dir is None else str(dataset_dir),
+                "model_sha256": model_sha},
         extra={"fingerprint": key, "reference": settings.reference},
     )
     plants = pd.DataFrame({"plant": np.arange(settings.plants)})
@@ -428,7 +436,8 @@ def validate(
     if progress:
         progress(done, settings.plants)
     crashed: dict[int, str] = {}
-    for task, frame in _outcomes(tasks, workers, scheduler, dask_workers):
+    for task, frame in run_tasks(tasks, run_plant, _plant_number, workers=workers, scheduler=scheduler,
+                                 dask_workers=dask_workers):
         if isinstance(frame, Crash):
             crashed[task["plant"]] = frame.reason
             continue
@@ -459,6 +468,18 @@ def sample_outside(space: Space, n: int, seed: int, fraction: float) -> np.ndarr
     return out[:n]
 
 
+def _model_sha256(model_dir: Path) -> str:
+    """Checksum of a model's fitted content (model.json and weights, not its manifest)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in sorted(model_dir.iterdir()):
+        if path.is_file() and path.name != "manifest.json" and not path.name.startswith("."):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def _check_writable(path: Path) -> None:
     probe = path / ".write-test"
     try:
@@ -472,24 +493,6 @@ def _write_part(path: Path, frame: pd.DataFrame) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     frame.to_parquet(tmp, index=False)
     os.replace(tmp, path)
-
-
-def _outcomes(tasks: list[dict], workers: int | None, scheduler: str | None,
-              dask_workers: int | None) -> Iterable[tuple[dict, Any]]:
-    """Yield (task, frame or Crash) as plants finish: in this process when one worker suffices,
-    else on the sweep's executors (a local pool that survives a dying worker, or Dask)."""
-    distributed = scheduler is not None or dask_workers is not None
-    if not distributed:
-        workers = os.cpu_count() or 1 if workers is None or workers <= 0 else workers
-        if workers == 1 or len(tasks) <= 1:
-            for t in tasks:
-                yield t, run_plant(t)
-            return
-        workers = min(workers, len(tasks))
-    executor = make_executor(workers=None if distributed else workers, scheduler=scheduler, dask_workers=dask_workers)
-    for item in executor.run(tasks, fn=run_plant, key=_plant_number):
-        if item is not None:
-            yield item[0], item[1]
 
 
 def _plant_number(task: Mapping[str, Any]) -> int:

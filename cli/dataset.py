@@ -134,6 +134,11 @@ def info(
     for reason, count in sorted(s["plant_failures"].items(), key=lambda kv: -kv[1]):
         typer.echo(f"  failed plants, {count} x: {reason}")
     typer.echo(f"experiments: {s['experiments']} run, {s['failed_experiments']} failed; {s['rows']} rows stored")
+    if s["transfer"] is not None:
+        nearest = s["transfer"].get("nearest")
+        typer.echo(f"transfer pass ({'every other plant' if nearest is None else f'{nearest} nearest plants'}): "
+                   f"{s['transfer_plants']}/{s['done']} plants, {s['transfer_experiments']} experiments "
+                   f"({s['transfer_failed_experiments']} failed)")
     for reason, count in sorted(s["experiment_failures"].items(), key=lambda kv: -kv[1])[:10]:
         typer.echo(f"  failed experiments, {count} x: {reason}")
     if s["best_summary"]:
@@ -144,3 +149,35 @@ def info(
             typer.echo(f"  plant {instance}: {value:.6g}")
     typer.echo(f"time: {s['wall_seconds']:.1f} s wall over {s['sessions']} session(s), "
                f"{s['plant_seconds']:.1f} s in plants ({s['plant_cpu_seconds']:.1f} s CPU)")
+
+
+@app.command()
+@user_errors
+def transfer(
+    run_dir: Annotated[Path, typer.Argument(help="Run directory of a finished sweep.")],
+    nearest: Annotated[Optional[int], typer.Option(help="Try the best points of this many plants nearest in theta (default: every other plant).")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="Local worker processes (default: all cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(help="Run on an existing Dask cluster at this address, e.g. tcp://host:8786.")] = None,
+    dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many worker processes.")] = None,
+) -> None:
+    """Try every plant's best point on the other plants and keep what improves their K best.
+
+    Short per-plant searches end far from each plant's optimum, while plants of a family share
+    good regions: one experiment per pair of plants often finds a better point than the plant's
+    own search did. Re-run the same command to resume.
+    """
+    from calib.dataset.transfer import transfer_optima
+
+    with progress_bar() as bar:
+        task = bar.add_task("transfer", total=None, status="")
+
+        def show(done: int, total: int) -> None:
+            bar.update(task, total=total, completed=done, status=f"{done}/{total} plants")
+
+        summary = transfer_optima(run_dir, nearest=nearest, workers=workers, scheduler=scheduler,
+                                  dask_workers=dask_workers, progress=show)
+    typer.echo(
+        f"transfer pass of {run_dir}: {summary.plants} plants ({summary.resumed} from earlier runs), "
+        f"{summary.evaluations} experiments ({summary.failed_evaluations} failed) in {summary.seconds:.1f} s; "
+        f"{summary.improved} plants found a better point than their own search"
+    )

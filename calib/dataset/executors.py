@@ -317,3 +317,25 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, dask
             raise ConfigError("--workers is for the local process pool; with Dask the cluster's workers run the plants")
         return DaskExecutor(scheduler=scheduler, workers=dask_workers, retries=retries)
     return LocalExecutor(workers=workers, retries=retries)
+
+
+def run_tasks(tasks: list[Any], fn: Callable[[Any], Any], key: Callable[[Any], int], *, workers: int | None = None,
+              scheduler: str | None = None, dask_workers: int | None = None) -> Iterator[tuple[Any, Any]]:
+    """Yield (task, fn(task) or a Crash) as tasks finish: in this process when one worker
+    suffices (no pool to start), else on a local pool that survives a dying worker, or on Dask."""
+    distributed = scheduler is not None or dask_workers is not None
+    if not distributed:
+        workers = os.cpu_count() or 1 if workers is None or workers <= 0 else workers
+        if workers == 1 or len(tasks) <= 1:
+            for task in tasks:
+                yield task, fn(task)
+            return
+        workers = min(workers, len(tasks))
+    executor = make_executor(workers=None if distributed else workers, scheduler=scheduler, dask_workers=dask_workers)
+    runner = executor.run(tasks, fn=fn, key=key)
+    try:
+        for item in runner:
+            if item is not None:
+                yield item[0], item[1]
+    finally:
+        runner.close()  # stops the workers now if the caller leaves early

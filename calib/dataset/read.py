@@ -8,14 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset.store import RunStore, part_name
+from calib.dataset.store import RunStore, part_name, transfer_name
 from calib.errors import DataError
 from calib.manifest import read_manifest
 
 BASE_COLUMNS = ("instance", "f", "rank", "ok", "reason")
 
 
-def load_dataset(run_dir: str | Path, *, require_complete: bool = False):
+def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include_transfer: bool = True):
     """The dataset of a sweep as one DataFrame, one row per stored point.
 
     Columns: ``instance``, ``theta.<name>``..., ``x.<name>``..., ``f``, ``rank`` (0 = best ok point
@@ -23,6 +23,11 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False):
     scalars (``info.eval`` is the index of the evaluation within its plant's run). Rows are sorted
     by instance then rank. Only finished plants are included; with ``require_complete`` a sweep
     with pending plants is an error.
+
+    A plant with a transfer part (:mod:`calib.dataset.transfer`) is ranked over its own and its
+    transferred experiments together, keeping the sweep's K best ok points (then every failure);
+    ``info.from_plant`` names the plant a transferred point came from. ``include_transfer=False``
+    reads the sweep's own rows only.
     """
     import pandas as pd
 
@@ -34,18 +39,42 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False):
         if len(finished) < total:
             raise DataError(f"{run_dir} holds {len(finished)} of {total} plants; run the sweep command again to finish it")
     names = _names(manifest)
+    transferred = store.finished_transfers() if include_transfer else {}
+    keep = int(manifest.get("settings", {}).get("keep", 0)) or None
     frames = []
     for instance in sorted(finished):
-        try:
-            frames.append(pd.read_parquet(store.parts / part_name(instance)))
-        except Exception as exc:  # pyarrow raises several types for a damaged file
-            raise DataError(f"part of plant {instance} in {store.parts} cannot be read: {exc}") from None
+        frame = _read_part(store.parts / part_name(instance), instance)
+        if instance in transferred:
+            frame = _rank_with_transfer(frame, _read_part(store.parts / transfer_name(instance), instance), keep)
+        frames.append(frame)
     if not frames:
         columns = ["instance", *[f"theta.{n}" for n in names["theta"]], *[f"x.{n}" for n in names["x"]],
                    "f", "rank", "ok", "reason"]
         return pd.DataFrame({c: [] for c in columns})
     frame = pd.concat(frames, ignore_index=True)
     return frame.sort_values(["instance", "rank"], kind="stable").reset_index(drop=True)
+
+
+def _read_part(path: Path, instance: int):
+    import pandas as pd
+
+    try:
+        return pd.read_parquet(path)
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise DataError(f"part of plant {instance} in {path.parent} cannot be read: {exc}") from None
+
+
+def _rank_with_transfer(own, transfer, keep: int | None):
+    """One plant's rows ranked over its own and its transferred experiments: the ``keep`` best ok
+    points (ties to its own, then to earlier rows), then every failure in stored order."""
+    import pandas as pd
+
+    rows = pd.concat([own, transfer], ignore_index=True)
+    ok = rows["ok"].astype(bool).to_numpy()
+    good = rows[ok].sort_values("f", kind="stable").head(keep)
+    ranked = pd.concat([good, rows[~ok]], ignore_index=True)
+    ranked["rank"] = np.arange(len(ranked), dtype=np.int64)
+    return ranked
 
 
 def _names(manifest: dict[str, Any]) -> dict[str, list[str]]:
@@ -78,6 +107,7 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         best = {int(k): float(v) for k, v in ok.groupby("instance")["f"].min().items()}
     sessions = [e for e in entries if e.get("event") == "session"]
     values = np.array(list(best.values())) if best else np.empty(0)
+    transfers = store.finished_transfers()
     return {
         "run_dir": str(run_dir),
         "problem": manifest.get("problem", {}).get("name", "?"),
@@ -102,4 +132,8 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         "plant_cpu_seconds": float(sum(e.get("cpu_seconds", 0.0) for e in finished.values())),
         "wall_seconds": float(sum(e.get("seconds", 0.0) for e in sessions)),
         "sessions": len(sessions),
+        "transfer": manifest.get("transfer"),
+        "transfer_plants": len(transfers),
+        "transfer_experiments": int(sum(e.get("evaluations", 0) for e in transfers.values())),
+        "transfer_failed_experiments": int(sum(e.get("failed_evaluations", 0) for e in transfers.values())),
     }

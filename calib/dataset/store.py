@@ -5,6 +5,7 @@ Layout::
     RUN_DIR/manifest.json        kind "dataset": problem, settings, plan, seeds, versions
     RUN_DIR/plan.parquet         instance, theta.<name> of every planned plant
     RUN_DIR/parts/plant-000042.parquet   rows of one finished plant
+    RUN_DIR/parts/transfer-000042.parquet   its transferred experiments (calib.dataset.transfer)
     RUN_DIR/journal.jsonl        one line per finished plant (and per session)
 
 A part is written to a temporary file and renamed into place, so it is visible only when
@@ -37,6 +38,10 @@ COMPARED = ("problem", "plan", "settings", "seeds")
 
 def part_name(instance: int) -> str:
     return f"plant-{int(instance):06d}.parquet"
+
+
+def transfer_name(instance: int) -> str:
+    return f"transfer-{int(instance):06d}.parquet"
 
 
 def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -218,6 +223,11 @@ class RunStore:
                 out[int(entry["instance"])] = entry
         return out
 
+    def finished_transfers(self) -> dict[int, dict[str, Any]]:
+        """Journal entries of plants whose transfer part exists, by plant id."""
+        return {int(e["instance"]): e for e in self.entries()
+                if e.get("event") == "transfer" and (self.parts / transfer_name(e["instance"])).is_file()}
+
     def append(self, entry: Mapping[str, Any]) -> None:
         line = json.dumps(dict(entry), sort_keys=True, default=str)
         with open(self.journal, "a+b") as fh:
@@ -236,9 +246,9 @@ class RunStore:
         os.close(fd)
         return tmp
 
-    def write_part(self, instance: int, frame: Any) -> Path:
+    def write_part(self, instance: int, frame: Any, name: str | None = None) -> Path:
         """Write one plant's rows atomically; on failure no part (and no temp file) is left."""
-        target = self.parts / part_name(instance)
+        target = self.parts / (name or part_name(instance))
         tmp = None
         try:
             tmp = self._tmp_path(self.parts, target.name)
@@ -279,3 +289,9 @@ class RunStore:
                 "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             }
         )
+
+    def record_transfer(self, instance: int, rows: Any, *, failed: int, seconds: float) -> None:
+        self.write_part(instance, rows, transfer_name(instance))
+        self.append({"event": "transfer", "instance": int(instance), "evaluations": int(len(rows)),
+                     "failed_evaluations": int(failed), "seconds": round(float(seconds), 4),
+                     "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

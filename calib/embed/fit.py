@@ -92,6 +92,6 @@ def train_model(dataset_dir: str | Path, output_dir: str | Path, kind: str = "au
     report = reconstruction_report(emb, frame)
     emb.save(output_dir, problem=manifest.get("problem"),
              inputs={"dataset": str(Path(dataset_dir).resolve()), "dataset_dir": str(Path(dataset_dir).resolve()),
-                     "dataset_created": manifest.get("created")},
+                     "dataset_created": manifest.get("created"), "dataset_transfer": manifest.get("transfer")},
              summary=report)
     return emb, report

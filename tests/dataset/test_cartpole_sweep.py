@@ -59,3 +59,27 @@ def test_sweep_workers_remove_their_extracted_fmus(tmp_path):
                    capture_output=True, timeout=600)
     assert dataset_info(tmp_path / "run")["done"] == 3
     assert sorted(p.name for p in tmp.iterdir() if p.name.startswith("calib-fmu-")) == []
+
+
+def test_transferred_experiments_use_the_target_plants_own_seed(tmp_path):
+    """A transferred cart-pole experiment is exactly the one the plant's sweep would run for
+    that x: same theta, same noise seed (a seed of another plant gives another J)."""
+    import pandas as pd
+
+    from calib.dataset import plant_seeds
+    from calib.dataset.transfer import transfer_optima
+    from calib.problems import resolve_family
+
+    problem = {"name": "cartpole", "options": {"T_exp": 1.0}}
+    out = tmp_path / "run"
+    run_sweep(problem, out, n=2, seed=4, settings=SweepSettings(optimizer="random", budget=3, keep=3), workers=1)
+    transfer_optima(out, workers=1)
+    family = resolve_family(problem)
+    theta_cols = [f"theta.{n}" for n in family.theta_space.names]
+    x_cols = [f"x.{n}" for n in family.x_space.names]
+    for i, j in ((0, 1), (1, 0)):
+        row = pd.read_parquet(out / "parts" / f"transfer-{i:06d}.parquet").iloc[0]
+        assert row["info.from_plant"] == j
+        x, theta = row[x_cols].to_numpy(float), row[theta_cols].to_numpy(float)
+        assert family.evaluate(x, theta, seed=plant_seeds(4, i)[1]).value == row["f"]
+        assert family.evaluate(x, theta, seed=plant_seeds(4, j)[1]).value != row["f"]

@@ -28,3 +28,29 @@ def test_quick_rosenbrock_protocol(tmp_path):
     final = pd.read_parquet(tmp_path / "bench" / "test" / "final.parquet").pivot(index="plant", columns="method", values="best_f")
     assert np.all(final["floor[pca]"] <= final["nelder-mead[pca]"] * (1 + 1e-9))
     assert "meta-glis" in format_table(table)
+
+
+def test_transfer_stage_feeds_the_embeddings_and_refits_older_models(tmp_path):
+    import json
+
+    from calib.dataset import load_dataset
+    from calib.errors import ConfigError
+
+    tiny = replace(ROSENBROCK_QUICK, problem={"name": "rosenbrock", "options": {"n": 4}}, train_plants=5,
+                   train_budget=400, keep=20, epochs=20, test_plants=2, budget=4, glis_budget=4, reference_budget=200,
+                   budgets=(4,), methods=("stored",), latent_searches=())
+    out = tmp_path / "bench"
+    run_protocol(tiny, out, workers=1, log=lambda s: None)
+    model = out / "model-autoencoder" / "manifest.json"
+    weights = (out / "model-autoencoder" / "model.json").read_text()
+    assert json.loads(model.read_text())["inputs"]["dataset_transfer"] is None
+
+    # Switching the transfer pass on changes the dataset's K best: the model is refitted on them,
+    # and the comparison made with the old model refuses to mix in results of the new one.
+    with pytest.raises(ConfigError, match="model was refitted"):
+        run_protocol(replace(tiny, transfer=True), out, workers=1, log=lambda s: None)
+    inputs = json.loads(model.read_text())["inputs"]
+    assert inputs["dataset_transfer"]["nearest"] is None
+    assert (out / "model-autoencoder" / "model.json").read_text() != weights
+    assert len(list((out / "dataset" / "parts").glob("transfer-*.parquet"))) == 5
+    assert load_dataset(out / "dataset")["info.from_plant"].notna().any()

@@ -51,6 +51,23 @@ def test_resume_skips_finished_plants_and_refuses_changes(val, rosen_run):
         validate(rosen_run["pca"], out, ValidationSettings(**{**SMALL, "budget": 13}, extra_models=s.extra_models), workers=1)
 
 
+def test_a_model_refitted_in_place_is_not_mixed_into_its_old_validation(rosen_run, tmp_path):
+    import shutil
+
+    from calib.embed.fit import train_model
+
+    model = tmp_path / "pca"
+    shutil.copytree(rosen_run["pca"], model)
+    s = ValidationSettings(**{**SMALL, "plants": 1, "methods": ("stored",)})
+    validate(model, tmp_path / "v", s, workers=1)
+    # The same fit again is the same model: the validation resumes.
+    train_model(rosen_run["dataset"], model, kind="pca", settings={"latent_dim": 2})
+    validate(model, tmp_path / "v", s, workers=1)
+    train_model(rosen_run["dataset"], model, kind="pca", settings={"latent_dim": 1})
+    with pytest.raises(ConfigError, match="model was refitted"):
+        validate(model, tmp_path / "v", s, workers=1)
+
+
 def test_training_seed_is_refused(rosen_run, tmp_path):
     with pytest.raises(ConfigError, match="equals the training sweep's seed"):
         validate(rosen_run["pca"], tmp_path / "v", ValidationSettings(**{**SMALL, "seed": 0}), workers=1)
