@@ -25,6 +25,14 @@ def test_dataset_command_runs_resumes_and_summarises(tmp_path):
     parsed = json.loads(as_json.output)
     assert parsed["done"] == 3 and parsed["experiments"] == 900 and len(parsed["best"]) == 3
 
+    moved = runner.invoke(app, ["dataset", "transfer", str(out), "--workers", "1"])
+    assert moved.exit_code == 0, moved.output
+    assert "3 plants (0 from earlier runs), 6 experiments (0 failed)" in moved.output
+    info = runner.invoke(app, ["dataset", "info", str(out)])
+    assert "transfer pass (every other plant): 3/3 plants, 6 experiments (0 failed)" in info.output
+    other = runner.invoke(app, ["dataset", "transfer", str(out), "--nearest", "1"])
+    assert other.exit_code == 2 and "refusing to mix it with nearest = 1" in other.output
+
 
 def test_dataset_command_errors_are_one_line(tmp_path):
     result = runner.invoke(app, ["dataset", "--problem", "nosuch", "-n", "2", "-o", str(tmp_path / "r")])
