@@ -63,8 +63,17 @@ class TransferSummary:
     failed_plants: dict[int, str]
 
 
-def run_transfer(task: TransferTask):
-    """Evaluate one plant's transferred points; returns (rows, failed experiments, seconds)."""
+@dataclass
+class TransferResult:
+    rows: Any  # pandas.DataFrame in the dataset row format, or None when the plant raised
+    failed_evaluations: int
+    seconds: float
+    error: str = ""
+    """Why the family raised (a bug, not a failed experiment): the plant is retried next run."""
+
+
+def run_transfer(task: TransferTask) -> TransferResult:
+    """Evaluate one plant's transferred points (executed in a worker process)."""
     from calib.dataset.task import EvaluationLog, _frame, _scalar
     from calib.problems import cached_family
 
@@ -74,14 +83,19 @@ def run_transfer(task: TransferTask):
     _, eval_seed = plant_seeds(task.sweep_seed, task.instance)
     X = np.asarray(task.X, dtype=float).reshape(len(task.X), family.x_space.dim)
     log = EvaluationLog(family, theta, len(X), eval_seed)
-    if len(X):
-        log.evaluate(X)
+    try:
+        if len(X):
+            log.evaluate(X)
+    except ConfigError:
+        raise  # a bad setting is the user's error: stop with its message
+    except Exception as exc:
+        return TransferResult(None, 0, time.perf_counter() - started, f"{type(exc).__name__}: {exc}")
     keys = sorted({k for i in range(log.n) for k, v in log.infos.get(i, {}).items() if _scalar(v)})
     info_cols = {k: [log.infos.get(i, {}).get(k) for i in range(log.n)] for k in keys}
     rows = _frame(family, task, X, log.f[: log.n], log.ok[: log.n], [log.reasons.get(i, "") for i in range(log.n)],
                   info_cols, task.first_eval + np.arange(log.n))
     rows[SOURCE] = np.asarray(task.sources, dtype=np.int64)
-    return rows, int((~log.ok[: log.n]).sum()), time.perf_counter() - started
+    return TransferResult(rows, int((~log.ok[: log.n]).sum()), time.perf_counter() - started)
 
 
 def _instance(task: TransferTask) -> int:
@@ -180,21 +194,21 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         progress(count, total)
     for task, outcome in run_tasks(tasks, run_transfer, _instance, workers=workers, scheduler=scheduler,
                                    dask_workers=dask_workers):
-        if isinstance(outcome, Crash):
-            failed_plants[task.instance] = outcome.reason
+        if isinstance(outcome, Crash) or outcome.error:
+            failed_plants[task.instance] = outcome.reason if isinstance(outcome, Crash) else outcome.error
             continue
-        rows, n_failed, seconds = outcome
-        store.record_transfer(task.instance, rows, failed=n_failed, seconds=seconds)
+        rows = outcome.rows
+        store.record_transfer(task.instance, rows, failed=outcome.failed_evaluations, seconds=outcome.seconds)
         count += 1
         evaluations += len(rows)
-        failed += n_failed
+        failed += outcome.failed_evaluations
         good = rows.loc[rows["ok"].astype(bool), "f"]
         improved += int(len(good) > 0 and float(good.min()) < before[task.instance])
         if progress:
             progress(count, total)
     if failed_plants:
         listed = ", ".join(f"{k} ({v})" for k, v in sorted(failed_plants.items()))
-        raise DataError(f"the transfer pass of plant(s) {listed} crashed on every attempt; the others are saved, "
-                        "run the same command again to retry them")
+        raise DataError(f"the transfer pass failed for plant(s) {listed}; the others are saved: "
+                        "fix the cause and run the same command again to retry them")
     return TransferSummary(run_dir, count, len(done), evaluations, failed, improved,
                            time.perf_counter() - started, failed_plants)

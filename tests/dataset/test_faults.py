@@ -262,3 +262,28 @@ def test_retry_failed_reruns_only_the_failed_plants_once_the_cause_is_fixed(tmp_
     pd.testing.assert_frame_equal(after[after["instance"] != 1].reset_index(drop=True),
                                   before[before["instance"] != 1].reset_index(drop=True),
                                   check_dtype=False)  # info columns were float beside the failure row's NaN
+
+
+def test_transfer_pass_records_failed_experiments_and_retries_a_raising_plant(tmp_path):
+    from calib.dataset.transfer import transfer_optima
+    from calib.errors import DataError
+
+    # Plant 2 fails experiments with x2 > 0.3 (data); plant 3 raises while `broken` exists.
+    plan = write_plan(tmp_path / "plan.csv", [(0, 0.9), (0, -0.9), (5, 0.0), (8, 0.1)])
+    out = tmp_path / "run"
+    run_sweep(_faulty(tmp_path), out, plan="table", plan_file=plan, settings=SETTINGS, workers=2)
+    best = load_dataset(out).query("rank == 0").set_index("instance")
+    (tmp_path / "broken").write_text("")
+    with pytest.raises(DataError, match=r"failed for plant\(s\) 3 \(RuntimeError: licence server unreachable\)"):
+        transfer_optima(out, workers=2)
+    done = RunStore(out).finished_transfers()
+    assert sorted(done) == [0, 1, 2]
+    two = pd.read_parquet(out / "parts" / "transfer-000002.parquet").set_index("info.from_plant")
+    high = best.loc[two.index, "x.x2"] > 0.3
+    assert high.any() and not high.all()
+    assert (~two.loc[high[high].index, "ok"]).all() and two.loc[high[~high].index, "ok"].all()
+    assert (two.loc[~two["ok"], "reason"] == "SimulationError: plant fell over").all()
+    (tmp_path / "broken").unlink()
+    again = transfer_optima(out, workers=2)
+    assert (again.plants, again.resumed, again.evaluations) == (4, 3, 3)
+    _check_rows(load_dataset(out), [0, 1, 2, 3])
