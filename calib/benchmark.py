@@ -154,15 +154,12 @@ PROTOCOLS: dict[str, Protocol] = {
 
 
 def _model(dataset: Path, out: Path, kind: str, p: Protocol) -> Path:
-    from calib.embed.fit import train_model
-    from calib.manifest import read_manifest
+    from calib.embed.fit import model_is_current, train_model
 
-    if (out / "model.json").is_file():
-        fitted = read_manifest(out, "model").get("inputs", {}).get("dataset_transfer")
-        if fitted == read_manifest(dataset, "dataset").get("transfer"):
-            return out
-        # Fitted before the dataset's transfer pass: its training points are no longer the
-        # dataset's K best. Refit (a validation of the old model then refuses to resume).
+    # A model fitted before the dataset's transfer pass is refitted (a validation of the old
+    # model then refuses to resume).
+    if model_is_current(out, dataset):
+        return out
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":
         settings["epochs"] = p.epochs

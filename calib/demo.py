@@ -25,6 +25,8 @@ class DemoSettings:
     """Training plants of the meta-dataset."""
     train_budget: int = 100
     """Closed-loop experiments per training plant (GLIS, as the authors)."""
+    transfer: bool = True
+    """Then try every training plant's best point on the other plants (calib.dataset.transfer)."""
     T_exp: float = 10.0
     """Length of one experiment, s (the paper: 40 s)."""
     latent_dim: int = 3
@@ -50,7 +52,7 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
              log: Callable[[str], None] = print, progress: Any = None) -> dict[str, Any]:
     """Run (or resume) the demo into ``out``; returns the summary (also in summary.json)."""
     from calib.dataset import SweepSettings, run_sweep
-    from calib.embed.fit import train_model
+    from calib.embed.fit import model_is_current, train_model
     from calib.report import render_report
     from calib.validate import ValidationSettings, validate
 
@@ -67,9 +69,16 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
                                      optimizer_options={"delta": 0.5, "eps": 0.5}),
               progress=progress("meta-dataset plants", s.train_plants) if progress else None)
 
+    if s.transfer:
+        from calib.dataset.transfer import transfer_optima
+
+        log(f"[1/4] transfer pass: every training plant tries the best point of the other {s.train_plants - 1}")
+        tick = progress("transfer plants", s.train_plants) if progress else None
+        transfer_optima(out / "dataset", workers=workers, progress=(lambda done, total: tick(done)) if tick else None)
+
     log(f"[2/4] autoencoder: 14 hyperparameters -> {s.latent_dim}-D latent space")
     model = out / "model"
-    if not (model / "model.json").is_file():
+    if not model_is_current(model, out / "dataset"):
         train_model(out / "dataset", model, kind="autoencoder",
                     settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed})
 

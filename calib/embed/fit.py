@@ -81,6 +81,17 @@ def reconstruction_report(emb: Embedding, frame: pd.DataFrame) -> dict[str, Any]
     return out
 
 
+def model_is_current(model_dir: str | Path, dataset_dir: str | Path) -> bool:
+    """Whether ``model_dir`` holds a model fitted on the dataset as it is now: a transfer pass run
+    since the fit changed the dataset's K best points (see calib.dataset.transfer)."""
+    from calib.manifest import read_manifest
+
+    if not (Path(model_dir) / "model.json").is_file():
+        return False
+    fitted = read_manifest(model_dir, "model").get("inputs", {}).get("dataset_transfer")
+    return fitted == read_manifest(dataset_dir, "dataset").get("transfer")
+
+
 def train_model(dataset_dir: str | Path, output_dir: str | Path, kind: str = "autoencoder",
                 settings: Any = None, callback: EpochCallback | None = None) -> tuple[Embedding, dict[str, Any]]:
     """Read a ``calib dataset`` directory, fit an embedding, save the model directory.

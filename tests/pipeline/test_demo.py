@@ -22,6 +22,9 @@ def test_demo_smoke_runs_the_whole_pipeline(tmp_path):
     assert (out / "report.html").stat().st_size > 100_000
     for sub, kind in (("dataset", "dataset"), ("model", "model"), ("validation", "validation")):
         assert json.loads((out / sub / "manifest.json").read_text())["kind"] == kind
+    # The transfer pass ran before the fit, and the model knows it was fitted after it.
+    assert len(list((out / "dataset" / "parts").glob("transfer-*.parquet"))) == 3
+    assert json.loads((out / "model" / "manifest.json").read_text())["inputs"]["dataset_transfer"] is not None
     # Each method's best controller, simulated again with the same seed, costs exactly what the
     # validation recorded: the deterministic timing model makes J reproducible.
     final = pd.read_parquet(out / "validation" / "final.parquet").set_index(["plant", "method"])["best_f"]
