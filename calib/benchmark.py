@@ -130,14 +130,16 @@ CARTPOLE_MEDIUM = Protocol(
 """The MPC case study at a size this 2-core machine finishes in about one and a half hours."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
-                         bound_plants=300)
+                         bound_plants=300, transfer_nearest=24)
 """The paper's size (200 training plants x 500 experiments, 100 test plants) plus the bound of
 Theorem 1 against GLIS in x on m = 300 further plants (k* = 294 at alpha 0.1, delta 0.05; m = 185
 would give k* = m, the worst plant): for a Dask cluster (``calib benchmark cartpole --size paper
 --scheduler tcp://host:8786``; every stage's plants go to the cluster). Projected from the
 medium run's 0.53 CPU-s per experiment: sweep 100,000 experiments (14.7 CPU-h), test stage
-100 plants x 8 methods x 30 (3.3 CPU-h), bound 300 plants x 3 x 30 (3.8 CPU-h): about 22 CPU-h,
-11 h on this 2-core machine, 25 min on 64 workers."""
+100 plants x 8 methods x 30 (3.3 CPU-h), bound 300 plants x 3 x 30 (3.8 CPU-h); the transfer
+pass tries the best points of the 24 nearest plants (as the medium protocol's 23 others), 4,800
+experiments of good controllers that run the whole 40 s (1.7 CPU-s each, 2.3 CPU-h): about
+24 CPU-h, 12 h on this 2-core machine, 25 min on 64 workers."""
 
 CARTPOLE_QUICK = replace(CARTPOLE_MEDIUM, problem={"name": "cartpole", "options": {"T_exp": 10.0, "c0": 5e-5, "c_it": 3e-8}},
                          train_plants=8, train_budget=60, keep=60, test_plants=4, epochs=800, outside_plants=2)

@@ -73,7 +73,7 @@ class StoredOptima:
 
 
 @lru_cache(maxsize=4)
-def _load(dataset_dir: str, spec_key: str) -> StoredOptima:
+def _load(dataset_dir: str, spec_key: str, version: tuple[int, int]) -> StoredOptima:
     from calib.dataset import load_dataset
     from calib.problems import cached_family
 
@@ -83,5 +83,11 @@ def _load(dataset_dir: str, spec_key: str) -> StoredOptima:
 
 
 def load_stored(dataset_dir: str | Path, spec: dict) -> StoredOptima:
-    """The stored optima of a ``calib dataset`` directory (cached per process)."""
-    return _load(str(dataset_dir), json.dumps(spec, sort_keys=True))
+    """The stored optima of a ``calib dataset`` directory (cached per process until its journal
+    changes: a plant or a transfer pass finished since)."""
+    try:
+        st = (Path(dataset_dir) / "journal.jsonl").stat()
+        version = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        version = (0, 0)
+    return _load(str(dataset_dir), json.dumps(spec, sort_keys=True), version)

@@ -112,3 +112,15 @@ def test_the_portfolio_tries_a_point_stored_by_several_plants_once():
     second = np.array([[5.0, 5.0], [0.0, 1.0], [6.0, 6.0]])
     stored = StoredOptima(np.zeros((3, 1)), np.stack([x, second]), None)
     np.testing.assert_array_equal(stored.ordered_for(None), [[0, 1], [2, 3], [5, 5], [6, 6]])
+
+
+def test_stored_optima_loaded_before_the_pass_are_not_served_after_it(swept):
+    from calib.stored import load_stored
+
+    spec = resolve_family(PROBLEM).spec
+    before = load_stored(swept, spec)
+    transfer_optima(swept, workers=1)
+    after = load_stored(swept, spec)
+    best = load_dataset(swept).query("rank == 0").sort_values("instance")
+    np.testing.assert_array_equal(after.best_x[0], best[[c for c in best.columns if c.startswith("x.")]].to_numpy())
+    assert not np.array_equal(before.best_x[0], after.best_x[0])
