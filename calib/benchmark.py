@@ -114,11 +114,13 @@ CARTPOLE_MEDIUM = Protocol(
     # Explicit timing-model constants (this machine's fit: c0 = 52 us, c_it = 31 ns) make J, and
     # so the whole study, reproducible bit for bit on any machine.
     problem={"name": "cartpole", "options": {"T_exp": 40.0, "c0": 5e-5, "c_it": 3e-8}},
-    # 300 experiments per training plant: with 100 the training optima were mediocre (mean best
-    # J +0.07) and every latent method trailed the stored optima by far (Meta-GLIS -0.07 vs
-    # -0.12 at 30); with 300 (mean best -0.09) Meta-GLIS reaches -0.160 against their -0.175
-    # and is the better of the two on 7 of the 12 test plants.
-    train_plants=24, train_optimizer="glis", train_budget=300, keep=100,
+    # The quality of the training optima decides the study. With 100 GLIS experiments per
+    # training plant their mean best J was +0.07 and Meta-GLIS reached -0.075 at 30 (the stored
+    # optima -0.119); with 300, -0.098 and -0.160 (stored -0.175). The transfer pass then found a
+    # better point for 22 of the 24 plants among the others' optima (mean best -0.229, for 552
+    # more experiments, 8 % of the sweep's), and Meta-GLIS reaches -0.219 (stored -0.181),
+    # better than the stored optima on 10 of the 12 test plants.
+    train_plants=24, train_optimizer="glis", train_budget=300, keep=100, transfer=True,
     latent_dim=3, lam=0.5, epochs=3000,
     test_plants=12, budget=30, glis_budget=30, reference="glis", reference_budget=30,
     methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
