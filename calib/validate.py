@@ -407,7 +407,7 @@ def validate(
         if started_with is not None and started_with != model_sha:
             raise ConfigError(
                 f"{out} holds a validation of another fit of the model in {model_dir} (the model was refitted "
-                "since, its files changed): use a new --out directory"
+                f"since, its files changed): use a new --out directory, or remove {out} to validate the new fit"
             )
     parts.mkdir(parents=True, exist_ok=True)
     _check_writable(parts)
