@@ -140,7 +140,7 @@ would give k* = m, the worst plant): for a Dask cluster (``calib benchmark cartp
 medium run's 0.53 CPU-s per experiment: sweep 100,000 experiments (14.7 CPU-h), test stage
 100 plants x 8 methods x 30 (3.3 CPU-h), bound 300 plants x 3 x 30 (3.8 CPU-h); the transfer
 pass tries the best points of the 24 nearest plants (as the medium protocol's 23 others), 4,800
-experiments of good controllers that run the whole 40 s (1.7 CPU-s each, 2.3 CPU-h): about
+experiments of good controllers that run the whole 40 s (1.7 s each on a worker, 2.3 h): about
 24 CPU-h, 12 h on this 2-core machine, 25 min on 64 workers."""
 
 CARTPOLE_QUICK = replace(CARTPOLE_MEDIUM, problem={"name": "cartpole", "options": {"T_exp": 10.0, "c0": 5e-5, "c_it": 3e-8}},

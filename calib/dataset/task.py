@@ -233,11 +233,16 @@ def plant_rows(family: Any, task: PlantTask, log: EvaluationLog):
     best = ok_idx[distinct_best(u[ok_idx], f[ok_idx], task.keep, task.decimals)]
     bad_idx = np.flatnonzero(~ok)
     failures = bad_idx[distinct_in_order(u[bad_idx], task.keep_failures, task.decimals)]
-    chosen = np.concatenate([best, failures]).astype(np.int64)
+    return log_rows(family, task, log, np.concatenate([best, failures]).astype(np.int64))
+
+
+def log_rows(family: Any, task: Any, log: EvaluationLog, chosen: np.ndarray):
+    """Dataset rows of the evaluations ``chosen`` (indices into ``log``) of ``task``'s plant, in
+    that order; ``info.eval`` is the index within the log."""
     reasons = [log.reasons.get(int(i), "") for i in chosen]
     info_keys = sorted({k for i in chosen for k, v in log.infos.get(int(i), {}).items() if _scalar(v)})
     infos = {k: [log.infos.get(int(i), {}).get(k) for i in chosen] for k in info_keys}
-    return _frame(family, task, X[chosen], f[chosen], ok[chosen], reasons, infos, chosen)
+    return _frame(family, task, log.X[chosen], log.f[chosen], log.ok[chosen], reasons, infos, chosen)
 
 
 def failed_plant_rows(family: Any, task: PlantTask, reason: str):

@@ -60,13 +60,11 @@ class TransferSummary:
     improved: int
     """Plants (of this session) whose best value the transfer lowered."""
     seconds: float
-    failed_plants: dict[int, str]
 
 
 @dataclass
 class TransferResult:
     rows: Any  # pandas.DataFrame in the dataset row format, or None when the plant raised
-    failed_evaluations: int
     seconds: float
     error: str = ""
     """Why the family raised (a bug, not a failed experiment): the plant is retried next run."""
@@ -74,7 +72,7 @@ class TransferResult:
 
 def run_transfer(task: TransferTask) -> TransferResult:
     """Evaluate one plant's transferred points (executed in a worker process)."""
-    from calib.dataset.task import EvaluationLog, _frame, _scalar
+    from calib.dataset.task import EvaluationLog, log_rows
     from calib.problems import cached_family
 
     started = time.perf_counter()
@@ -89,13 +87,11 @@ def run_transfer(task: TransferTask) -> TransferResult:
     except ConfigError:
         raise  # a bad setting is the user's error: stop with its message
     except Exception as exc:
-        return TransferResult(None, 0, time.perf_counter() - started, f"{type(exc).__name__}: {exc}")
-    keys = sorted({k for i in range(log.n) for k, v in log.infos.get(i, {}).items() if _scalar(v)})
-    info_cols = {k: [log.infos.get(i, {}).get(k) for i in range(log.n)] for k in keys}
-    rows = _frame(family, task, X, log.f[: log.n], log.ok[: log.n], [log.reasons.get(i, "") for i in range(log.n)],
-                  info_cols, task.first_eval + np.arange(log.n))
+        return TransferResult(None, time.perf_counter() - started, f"{type(exc).__name__}: {exc}")
+    rows = log_rows(family, task, log, np.arange(log.n))
+    rows["info.eval"] += task.first_eval  # numbered after the plant's sweep experiments
     rows[SOURCE] = np.asarray(task.sources, dtype=np.int64)
-    return TransferResult(rows, int((~log.ok[: log.n]).sum()), time.perf_counter() - started)
+    return TransferResult(rows, time.perf_counter() - started)
 
 
 def _instance(task: TransferTask) -> int:
@@ -198,11 +194,12 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
             failed_plants[task.instance] = outcome.reason if isinstance(outcome, Crash) else outcome.error
             continue
         rows = outcome.rows
-        store.record_transfer(task.instance, rows, failed=outcome.failed_evaluations, seconds=outcome.seconds)
+        ok = rows["ok"].astype(bool)
+        store.record_transfer(task.instance, rows, failed=int((~ok).sum()), seconds=outcome.seconds)
         count += 1
         evaluations += len(rows)
-        failed += outcome.failed_evaluations
-        good = rows.loc[rows["ok"].astype(bool), "f"]
+        failed += int((~ok).sum())
+        good = rows.loc[ok, "f"]
         improved += int(len(good) > 0 and float(good.min()) < before[task.instance])
         if progress:
             progress(count, total)
@@ -210,5 +207,4 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         listed = ", ".join(f"{k} ({v})" for k, v in sorted(failed_plants.items()))
         raise DataError(f"the transfer pass failed for plant(s) {listed}; the others are saved: "
                         "fix the cause and run the same command again to retry them")
-    return TransferSummary(run_dir, count, len(done), evaluations, failed, improved,
-                           time.perf_counter() - started, failed_plants)
+    return TransferSummary(run_dir, count, len(done), evaluations, failed, improved, time.perf_counter() - started)

@@ -191,8 +191,8 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-# Extraction is shared per process: (resolved path, mtime, size) -> (folder, pid).
-_EXTRACTED: dict[tuple[str, int, int], tuple[str, int]] = {}
+# Extraction is shared per process (and by forked children): (resolved path, mtime, size) -> folder.
+_EXTRACTED: dict[tuple[str, int, int], str] = {}
 
 
 def _remove_extracted(folder: str, pid: int) -> None:
@@ -207,10 +207,10 @@ def _extract(path: Path) -> str:
 
     st = path.stat()
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
-    folder, _ = _EXTRACTED.get(key, ("", 0))
+    folder = _EXTRACTED.get(key, "")
     if not folder or not os.path.isdir(folder):
         folder = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="calib-fmu-"))
-        _EXTRACTED[key] = (folder, os.getpid())
+        _EXTRACTED[key] = folder
         # Not atexit: a pool's worker processes leave through os._exit, which skips it (every
         # sweep left one folder per worker behind). multiprocessing runs its finalizers at the
         # exit of its own workers and, from its own atexit hook, of the main process.
