@@ -45,7 +45,7 @@ def _fmt(value) -> str:
 @app.command("inspect")
 @user_errors
 def inspect(
-    fmu: Annotated[Path, typer.Argument(help="The .fmu file.")],
+    fmu: Annotated[Path, typer.Argument(help="The .fmu file, or the name of an FMU calib ships (e.g. CartPole).")],
     causality: Annotated[Optional[str], typer.Option("--causality", help="Show only variables of this causality.")] = None,
 ) -> None:
     """Show an FMU's FMI version, co-simulation capabilities, platforms and variables."""
@@ -54,7 +54,14 @@ def inspect(
     from rich.text import Text
 
     from calib.plant.describe import describe_fmu
+    from calib.errors import CalibError, FMUError
+    from calib.shipped import shipped_fmu
 
+    if not fmu.exists() and str(fmu) == fmu.name:
+        try:
+            fmu = shipped_fmu(fmu.name)
+        except CalibError as exc:
+            raise FMUError(f"no file {fmu}, and {exc}") from None
     info = describe_fmu(fmu)
     console = Console(highlight=False)
     if not console.is_terminal:

@@ -107,15 +107,17 @@ def test_stop_qp_not_solved(family):
 
 
 def test_stop_observer_design_failure(family):
-    # At these variances control.dlqe returns a gain with spectral radius 1.001 without raising.
-    x = GOOD_X.copy()
-    x[5] = 0.05
-    x[8:12] = 1e-16
-    x[12:14] = [4.94967238e-12, 1e-16]
-    ev = family.evaluate(x, THETA_O, seed=0)
-    assert ev.ok and ev.reason.startswith("observer_failed") and "spectral radius" in ev.reason
-    assert ev.info["stop_time"] == 0.0 and ev.info["J_stop"] == 1000.0
-    assert ev.value == pytest.approx(math.log(ev.info["J_perf"]) + math.log(1001.0))
+    # A model whose outputs see none of its states: no Kalman gain stabilises it on any library
+    # release, so the experiment stops at t = 0 on the first measurement.
+    design = _design(family)
+    from dataclasses import replace
+
+    blind = replace(design, C=np.zeros_like(design.C))
+    res = run_experiment(family.plant(THETA_O), blind, family.reference(), family.settings, TimingModel(**TIMING), 0)
+    assert res.cost["stop_reason"] == "observer_failed"
+    assert res.cost["stop_time"] == 0.0 and res.cost["J_stop"] == 1000.0
+    assert res.J == pytest.approx(math.log(res.cost["J_perf"]) + math.log(1001.0))
+    assert len(res.time) == 1 and np.isnan(res.x_hat).all()
 
 
 def test_crash_costs_20_73_and_is_a_failure(family):

@@ -16,8 +16,8 @@ class ObserverDesignError(CalibError, RuntimeError):
 def kalman_predictor_gain(Ad: np.ndarray, Cd: np.ndarray, W_w: np.ndarray, W_v: np.ndarray) -> np.ndarray:
     """Predictor gain L of x[k+1] = A x[k] + B u[k] + L (y[k] - C x[k]) from the discrete Riccati equation.
 
-    At variances near 1e-16 ``control.dlqe`` can return a gain with rho(A - L C) >= 1 without
-    raising, so the spectral radius is checked here and such a design is an error.
+    At variances near 1e-16 some releases of ``control.dlqe`` return a gain with rho(A - L C) >= 1
+    without raising, so every gain is checked here and such a design is an error.
     """
     import control
 
@@ -30,7 +30,11 @@ def kalman_predictor_gain(Ad: np.ndarray, Cd: np.ndarray, W_w: np.ndarray, W_v: 
             L, _, _ = control.dlqe(Ad, np.eye(nx), Cd, W_w, W_v)
     except Exception as exc:  # python-control raises ValueError/LinAlgError/ControlArgument
         raise ObserverDesignError(f"Kalman design failed: {type(exc).__name__}: {exc}") from exc
-    L = np.asarray(L, dtype=float)
+    return check_stabilising(Ad, Cd, np.asarray(L, dtype=float))
+
+
+def check_stabilising(Ad: np.ndarray, Cd: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """Return ``L`` if rho(A - L C) < 1; otherwise the design is an :class:`ObserverDesignError`."""
     if not np.all(np.isfinite(L)):
         raise ObserverDesignError("Kalman design returned a non-finite gain")
     rho = float(np.max(np.abs(np.linalg.eigvals(Ad - L @ Cd))))

@@ -17,6 +17,7 @@ import numpy as np
 
 from calib.errors import ConfigError, DataError
 from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation
+from calib.shipped import shipped_fmu
 from calib.space import Space, Variable
 
 THETA_NAMES = ("M", "m", "b", "f_psi", "L")
@@ -106,8 +107,8 @@ def decode_x(x: np.ndarray) -> Decoded:
 
 
 def default_fmu() -> Path:
-    """The cart-pole FMU shipped in the repository's ``fmus/`` folder."""
-    return Path(__file__).resolve().parents[2] / "fmus" / "CartPole.fmu"
+    """The cart-pole FMU calib ships (package data ``calib.fmus``)."""
+    return shipped_fmu("CartPole")
 
 
 class CartPoleFamily(BaseFamily):

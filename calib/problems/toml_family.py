@@ -52,10 +52,7 @@ from __future__ import annotations
 
 import math
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
+import tomllib
 from pathlib import Path
 from typing import Any
 

@@ -22,18 +22,9 @@ from calib.manifest import atomic_write_text
 from calib.report import provenance as P
 from calib.report import sections as S
 from calib.report.runs import ORDER, find_runs, linked_runs
+from calib.shipped import templates_dir
 
 TEMPLATE = "report.html.j2"
-
-
-def templates_dir() -> Path:
-    """Where the templates are: ``calib/report_templates`` (a link to the repository's ``reports/``
-    in a checkout, a copied folder in an installed wheel)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here.parent / "report_templates", here.parent.parent / "reports"):
-        if (candidate / TEMPLATE).is_file():
-            return candidate
-    raise DataError(f"report templates not found (looked for {TEMPLATE} in calib/report_templates and reports/)")
 
 
 def script_json(obj: Any) -> str:

@@ -1,0 +1,1 @@
+"""The report templates, installed as package data (read by :mod:`calib.report.render`)."""
