@@ -157,9 +157,11 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
 
+# Figures are div.calib-plot: plotly.js 2.x names its own SVG groups "plot", so a bare .plot
+# selector would count those too.
 # Marks plotly draws: lines and fills (path with a non-trivial d), markers, bars, heat-map images.
 MARKS_JS = """
-() => Array.from(document.querySelectorAll('.plot')).map(div => {
+() => Array.from(document.querySelectorAll('.calib-plot')).map(div => {
   const layer = div.querySelector('.cartesianlayer');
   const paths = layer ? Array.from(layer.querySelectorAll('.trace path')) : [];
   const drawn = paths.filter(p => { const d = p.getAttribute('d') || ''; return d.length > 8 && !/^M0,0Z?$/.test(d); });
@@ -205,12 +207,12 @@ def open_report(html: Path, screenshot_name: str) -> PageResult:
             page.on("dialog", lambda d: (result.page_errors.append(f"dialog opened: {d.message}"), d.dismiss()))
             page.goto(url, wait_until="load", timeout=60_000)
             page.wait_for_function(
-                "document.querySelectorAll('.plot').length === document.querySelectorAll('.plot[data-drawn]').length",
+                "document.querySelectorAll('.calib-plot').length === document.querySelectorAll('.calib-plot[data-drawn]').length",
                 timeout=60_000,
             )
             result.figures = page.evaluate(MARKS_JS)
             result.text = page.inner_text("body")
-            result.svg_text = page.evaluate("() => Array.from(document.querySelectorAll('.plot text')).map(t => t.textContent).join('\\n')")
+            result.svg_text = page.evaluate("() => Array.from(document.querySelectorAll('.calib-plot text')).map(t => t.textContent).join('\\n')")
             result.sentences = page.eval_on_selector_all(".claim .sentence", "els => els.map(e => e.textContent)")
             ARTIFACTS.mkdir(exist_ok=True)
             result.screenshot = ARTIFACTS / screenshot_name
