@@ -1,23 +1,36 @@
-"""calib's GLIS against the glis package (2.0.2), side by side in one run.
+"""calib's default GLIS against the glis package (2.0.2), side by side in one run.
 
-Rosenbrock family (calib.problems.rosenbrock), one random theta per seed, the same settings
-for both (eps = 1, delta = 0.1, alpha = 1, inverse-quadratic RBF, 2 n initial points), 100
-evaluations, 5 seeds, n = 3 and n = 20. calib runs twice: with its defaults (fixed eps, as the
-paper and the package) and with the leave-one-out choice of eps (``calib-loo``), which the
-package does not offer. Reports, as medians over seeds:
+Two problems, each at every n of ``--dims``:
 
-- time per iteration: optimiser time (ask + tell, or initialize + update) per evaluation,
-  averaged over the whole run, and per proposal (iterations after the initial design);
-- best-so-far after 20, 50 and 100 evaluations.
+- ``rosenbrock``: the plain Rosenbrock function sum 100 (x_{i+1} - x_i^2)^2 + (1 - x_i)^2 on
+  [-2.5, 2.5]^n (f* = 0 at x = 1), the same function for every seed;
+- ``family``: the paper's Rosenbrock family (calib.problems.rosenbrock), one random theta per
+  seed.
 
-Target (issue 2): at least 5x less time per iteration with equal or better median best-so-far.
+Both implementations get the problem-level settings the papers use for Rosenbrock (eps = 1,
+delta = 0.1, alpha = 1) and their own defaults for everything else: calib's ``GLISSettings()``
+(its default surrogate, width selection, acquisition optimiser and initial design), the
+package's own (inverse-quadratic RBF, pyDOE maximin LHS of 2 n points, pyswarm PSO, raw f).
+Seed k of calib and seed k of the package optimise the same function (a paired comparison).
+
+For every budget along the way (10, 20, ..., ``--budget``) the table gives the median over
+seeds of the best value so far of each, and the paired per-seed comparison: wins / ties /
+losses of calib, and the median over seeds of log10(calib best / package best) with a 95 %
+bootstrap interval (negative: calib lower). A cell is "ok" when that paired median is <= 0 and
+calib wins at least as many seeds as it loses, "better" when moreover the interval lies below 0.
+(The medians of the family's values mix instances of different scales; the paired ratio does
+not.)
+
+Time: optimiser time (ask + tell, or initialize + update) per evaluation, summed over the run;
+the ratio is package time / calib time, the median over the paired seeds. Target (issue 17):
+ok at every n and budget, and a ratio >= 5.
 
 BLAS is pinned to one thread for both implementations (set before numpy loads): on a shared
-2-core machine a multi-threaded BLAS makes small eigendecompositions 10-100x slower.
+2-core machine a multi-threaded BLAS makes small factorisations 10-100x slower.
 
-    python bench/glis_speed.py                      # full run (the glis package is slow)
-    python bench/glis_speed.py --dims 3 --seeds 2   # quick look
-    python bench/glis_speed.py --only calib --set exploration_weights=inverse
+    nice -n 10 python bench/glis_speed.py                        # the full comparison
+    python bench/glis_speed.py --dims 3 --seeds 3 --budget 40     # quick look
+    python bench/glis_speed.py --set eps_selection=fixed          # a calib variant vs the package
 """
 
 from __future__ import annotations
@@ -39,28 +52,33 @@ from calib.optim.glis import GLIS, GLISSettings
 from calib.problems import parse_options
 from calib.problems.rosenbrock import RosenbrockFamily
 
-CHECKPOINTS = (20, 50, 100)
 COMMON = {"eps": 1.0, "delta": 0.1, "alpha": 1.0}
+PROBLEMS = ("rosenbrock", "family")
+
+
+def problem_theta(problem: str, n: int, seed: int) -> np.ndarray:
+    """theta of seed ``seed``: the plain Rosenbrock (A = 100, B = 1, s = 1) or a family draw."""
+    if problem == "rosenbrock":
+        return np.concatenate([[100.0, 1.0], np.ones(n - 1)])
+    return RosenbrockFamily(n).sample_theta(1, 12345 + 1000 * n + seed)[0]
 
 
 def run_calib(n: int, theta: np.ndarray, seed: int, budget: int, extra: dict) -> dict:
     fam = RosenbrockFamily(n)
     t0 = time.perf_counter()
     opt = GLIS(fam.x_space.lower, fam.x_space.upper, seed, settings=GLISSettings(**COMMON, **extra))
-    init_time = time.perf_counter() - t0  # the initial design, as the package's initialize()
-    times, values = [], []
-    for k in range(budget):
+    elapsed = time.perf_counter() - t0  # the initial design, as the package's initialize()
+    values = []
+    for _ in range(budget):
         t0 = time.perf_counter()
         x = opt.ask()
         t1 = time.perf_counter()
         f = float(fam.values(x[None, :], theta)[0])
         t2 = time.perf_counter()
         opt.tell(x, f)
-        t3 = time.perf_counter()
-        times.append((t1 - t0) + (t3 - t2) + (init_time if k == 0 else 0.0))
+        elapsed += (t1 - t0) + (time.perf_counter() - t2)
         values.append(f)
-    # Proposals are made in ask() of evaluations n_initial+1 .. budget.
-    return {"times": times, "values": values, "proposals": (2 * n, budget)}
+    return {"time": elapsed, "values": values}
 
 
 def run_package(n: int, theta: np.ndarray, seed: int, budget: int) -> dict:
@@ -69,112 +87,109 @@ def run_package(n: int, theta: np.ndarray, seed: int, budget: int) -> dict:
     fam = RosenbrockFamily(n)
     # pyswarm and pyDOE draw from the global numpy RNG: seeding it is the only way to seed them.
     np.random.seed(seed)
-    times, values = [], []
+    values = []
     with contextlib.redirect_stdout(io.StringIO()):
         t0 = time.perf_counter()
         prob = PackageGLIS(
-            bounds=(fam.x_space.lower, fam.x_space.upper), n_initial_random=2 * n,
-            rbf_epsil=COMMON["eps"], delta=COMMON["delta"], alpha=COMMON["alpha"], display=0,
+            bounds=(fam.x_space.lower, fam.x_space.upper), rbf_epsil=COMMON["eps"], delta=COMMON["delta"],
+            alpha=COMMON["alpha"], display=0,
         )
         prob.expected_max_evals = budget
         x = prob.initialize()
-        init_time = time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
         for k in range(budget):
             # The package needs a numpy scalar (it calls .copy() on max F - min F).
             f = fam.values(np.asarray(x)[None, :], theta)[0]
-            t0 = time.perf_counter()
-            if k < budget - 1:
-                x = prob.update(f)
-            else:
-                prob.update(f)  # records the last value; its extra proposal is not timed
-            elapsed = time.perf_counter() - t0
-            times.append(elapsed + (init_time if k == 0 else 0.0))
             values.append(float(f))
-    # Proposals are made in update() after evaluations n_initial .. budget-1.
-    return {"times": times, "values": values, "proposals": (2 * n - 1, budget - 1)}
+            if k == budget - 1:
+                break  # the package would propose one more point; it is not timed
+            t0 = time.perf_counter()
+            x = prob.update(f)
+            elapsed += time.perf_counter() - t0
+    return {"time": elapsed, "values": values}
 
 
-def summarise(runs: list[dict], budget: int) -> dict:
-    per_eval = [float(np.sum(r["times"]) / budget) for r in runs]
-    per_prop = []
-    for r in runs:
-        a, b = r["proposals"]
-        active = r["times"][a:b]
-        per_prop.append(float(np.mean(active)) if active else float("nan"))
-    best = {}
-    for c in CHECKPOINTS:
-        if c <= budget:
-            best[c] = float(np.median([np.min(r["values"][:c]) for r in runs]))
-    return {
-        "per_eval_s": float(np.median(per_eval)),
-        "per_proposal_s": float(np.median(per_prop)),
-        "best": best,
-        "best_per_seed_final": [float(np.min(r["values"])) for r in runs],
-    }
+def paired(calib_best: np.ndarray, package_best: np.ndarray, rng: np.random.Generator) -> dict:
+    """Wins/ties/losses of calib and the median log10 ratio with a 95 % bootstrap interval."""
+    tiny = 1e-300
+    r = np.log10(np.maximum(calib_best, tiny)) - np.log10(np.maximum(package_best, tiny))
+    close = np.isclose(calib_best, package_best, rtol=1e-9, atol=1e-12)
+    wins = int(np.sum((calib_best < package_best) & ~close))
+    losses = int(np.sum((calib_best > package_best) & ~close))
+    boot = np.median(r[rng.integers(0, len(r), (2000, len(r)))], axis=1)
+    lo, hi = np.quantile(boot, [0.025, 0.975])
+    return {"wins": wins, "ties": len(r) - wins - losses, "losses": losses,
+            "log_ratio": float(np.median(r)), "ci": (float(lo), float(hi))}
+
+
+def budgets_of(budget: int) -> list[int]:
+    return sorted(set(range(10, budget + 1, 10)) | {budget})
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dims", type=int, nargs="+", default=[3, 20])
-    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--problems", nargs="+", choices=PROBLEMS, default=list(PROBLEMS))
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first_seed .. first_seed + seeds - 1")
     ap.add_argument("--budget", type=int, default=100)
-    ap.add_argument("--only", choices=["both", "calib", "package"], default="both")
-    ap.add_argument("--set", nargs="*", default=[], help="extra calib GLIS settings k=v")
-    ap.add_argument("--out", default="", help="write the summary as JSON here")
+    ap.add_argument("--set", nargs="*", default=[], help="calib GLIS settings k=v (default: GLISSettings())")
+    ap.add_argument("--out", default="", help="write every run and the summary as JSON here")
     args = ap.parse_args()
     extra = parse_options(args.set)
+    budgets = budgets_of(args.budget)
 
-    if args.only != "calib":
-        # Compile the package's numba acquisition outside the timed runs.
-        with contextlib.redirect_stdout(io.StringIO()):
-            run_package(2, np.array([100.0, 1.0, 1.0]), 0, 6)
+    # Compile the package's numba acquisition outside the timed runs.
+    with contextlib.redirect_stdout(io.StringIO()):
+        run_package(2, np.array([100.0, 1.0, 1.0]), 0, 6)
 
-    variants = {"calib": extra, "calib-loo": {**extra, "eps_selection": "loo"}}
-    names = [v for v in variants if args.only in ("both", "calib")]
-    if args.only in ("both", "package"):
-        names.append("package")
-    table: dict[int, dict[str, dict]] = {}
-    for n in args.dims:
-        fam = RosenbrockFamily(n)
-        thetas = fam.sample_theta(args.seeds, 12345 + n)
-        runs: dict[str, list[dict]] = {name: [] for name in names}
-        # Interleave implementations per seed so machine load hits them alike.
-        for seed in range(args.seeds):
-            for name in names:
-                if name == "package":
-                    r = run_package(n, thetas[seed], seed, args.budget)
-                else:
-                    r = run_calib(n, thetas[seed], seed, args.budget, variants[name])
-                runs[name].append(r)
-                print(f"  n={n} {name} seed={seed}: best {np.min(r['values']):.6g}, "
-                      f"{np.sum(r['times']):.2f} s", flush=True)
-        table[n] = {name: summarise(runs[name], args.budget) for name in names}
+    rng = np.random.default_rng(0)
+    report, all_ok = [], True
+    for problem in args.problems:
+        for n in args.dims:
+            runs: dict[str, list[dict]] = {"calib": [], "package": []}
+            # Interleave implementations per seed so machine load hits them alike.
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
+                theta = problem_theta(problem, n, seed)
+                runs["calib"].append(run_calib(n, theta, seed, args.budget, extra))
+                runs["package"].append(run_package(n, theta, seed, args.budget))
+                c, p = runs["calib"][-1], runs["package"][-1]
+                print(f"  {problem} n={n} seed={seed}: calib {min(c['values']):.4g} in {c['time']:.2f} s, "
+                      f"package {min(p['values']):.4g} in {p['time']:.2f} s", flush=True)
+            ratio = float(np.median([p["time"] / c["time"] for c, p in zip(runs["calib"], runs["package"])]))
+            rows = []
+            for b in budgets:
+                cb = np.array([min(r["values"][:b]) for r in runs["calib"]])
+                pb = np.array([min(r["values"][:b]) for r in runs["package"]])
+                st = paired(cb, pb, rng)
+                ok = bool(st["log_ratio"] <= 0 and st["wins"] >= st["losses"])
+                all_ok &= ok
+                rows.append({"budget": b, "calib": float(np.median(cb)), "package": float(np.median(pb)), **st,
+                             "ok": ok})
+            all_ok &= ratio >= 5
+            report.append({"problem": problem, "n": n, "speed_ratio": ratio,
+                           "calib_s_per_eval": float(np.median([r["time"] for r in runs["calib"]])) / args.budget,
+                           "package_s_per_eval": float(np.median([r["time"] for r in runs["package"]])) / args.budget,
+                           "rows": rows, "runs": runs})
 
-    header = f"{'n':>3} {'impl':<10} {'s/iter':>10} {'s/proposal':>11} " + " ".join(
-        f"{'best@' + str(c):>12}" for c in CHECKPOINTS if c <= args.budget
-    )
-    print("\nGLIS on the Rosenbrock family, medians over", args.seeds, "seeds, budget", args.budget)
-    print(header)
-    for n, rows in table.items():
-        for name, row in rows.items():
-            cells = " ".join(f"{row['best'][c]:>12.6g}" for c in row["best"])
-            print(f"{n:>3} {name:<10} {row['per_eval_s']:>10.5f} {row['per_proposal_s']:>11.5f} {cells}")
-        if "package" not in rows:
-            continue
-        p = rows["package"]
-        for name, c in rows.items():
-            if name == "package":
-                continue
-            speed = p["per_eval_s"] / c["per_eval_s"]
-            speed_prop = p["per_proposal_s"] / c["per_proposal_s"]
-            better = all(c["best"][k] <= p["best"][k] for k in c["best"])
-            verdict = "MET" if speed >= 5 and better else "MISSED"
-            print(f"{n:>3} {name}: {speed:.1f}x less time per iteration ({speed_prop:.1f}x per proposal); "
-                  f"median best-so-far <= package at {list(c['best'])}: {better} -> target {verdict}")
+    print(f"\nGLIS, calib default{' + ' + ' '.join(args.set) if args.set else ''} vs the glis package, "
+          f"{args.seeds} paired seeds; medians of the best value so far")
+    for rep in report:
+        print(f"\n{rep['problem']} n={rep['n']}: package / calib time {rep['speed_ratio']:.1f}x "
+              f"({rep['package_s_per_eval'] * 1e3:.1f} vs {rep['calib_s_per_eval'] * 1e3:.2f} ms per evaluation)")
+        print(f"{'budget':>6} {'calib':>11} {'package':>11} {'W-T-L':>8} {'log10 ratio [95% CI]':>26}  verdict")
+        for row in rep["rows"]:
+            wtl = f"{row['wins']}-{row['ties']}-{row['losses']}"
+            ci = f"{row['log_ratio']:+.2f} [{row['ci'][0]:+.2f}, {row['ci'][1]:+.2f}]"
+            print(f"{row['budget']:>6} {row['calib']:>11.4g} {row['package']:>11.4g} {wtl:>8} {ci:>26}  "
+                  f"{('better' if row['ci'][1] < 0 else 'ok') if row['ok'] else 'WORSE'}")
+    print(f"\ntarget (paired median log10 ratio <= 0 and wins >= losses at every n and budget, "
+          f">= 5x faster): {'MET' if all_ok else 'MISSED'}")
     if args.out:
         with open(args.out, "w") as fh:
-            json.dump({"settings": {**COMMON, **extra}, "variants": variants, "budget": args.budget, "seeds": args.seeds,
-                       "table": {str(k): v for k, v in table.items()}}, fh, indent=2)
+            json.dump({"settings": {**COMMON, **extra}, "budget": args.budget, "seeds": args.seeds,
+                       "first_seed": args.first_seed,
+                       "report": report}, fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,10 @@ The algorithm as summarised in REFERENCE.md section 5:
    hypercube (scipy.stats.qmc, best of ``lhs_iterations`` designs by smallest pairwise distance)
    up to ``n_initial`` points (2 n by default).
 2. Fit the RBF interpolant f_hat to all samples (failures carry their penalised value, see
-   :mod:`calib.optim.base`), optionally choosing eps and the ridge by closed-form
-   leave-one-out (Rippa) on a grid, re-selected each time the sample count grew by
-   ``loo_growth``.
+   :mod:`calib.optim.base`). By default it interpolates log(f - min f + tau) and chooses eps
+   (and the ridge) by closed-form leave-one-out (Rippa) on a grid, re-selected each time the
+   sample count grew by ``loo_growth``; ``transform="none", eps_selection="fixed"`` is the
+   glis package's surrogate.
 3. Minimise a(x) = f_hat(x) - delta dF z(x) - alpha s(x) over the box and propose its
    minimiser. The minimiser is vectorised (one call per round on a whole batch): by default a
    random batch plus the jittered best samples, refined by shrinking random steps around an
@@ -18,6 +19,13 @@ The algorithm as summarised in REFERENCE.md section 5:
 The glis package 2.0.2 computes z with 1/d^2 weights and s with exp(-d^2)/d^2 weights; the
 defaults here follow the GLIS paper and REFERENCE.md (exp weights in both), and
 ``exploration_weights="inverse"`` reproduces the package (and the Meta-GLIS paper's h(z)).
+The package's other defaults (inverse quadratic RBF, eps = 1, delta = 0.5, svd tol 1e-6, x
+scaled to [-1, 1], a maximin LHS of 2 n points, f not rescaled) are calib's too.
+
+Against the package, paired seed by seed on the plain Rosenbrock function and the paper's
+family at n = 3 and 20 with the papers' delta = 0.1, the defaults are at least as good at
+every budget from 10 to 100 and ~10x better at 100 evaluations (``bench/glis_speed.py``); the
+package's own surrogate (fixed eps, raw f) loses to it at some budgets at n = 3.
 
 State is incremental: the matrix of squared distances between scaled samples grows by one row
 per tell, so a fit costs one factorisation of an N x N matrix (Cholesky when the condition
@@ -87,8 +95,11 @@ class GLISSettings:
     """Eigenvalues of Phi + ridge I below this magnitude are dropped (truncated solve)."""
     ridge: float = 0.0
     """Ridge added to the diagonal of Phi (0: interpolation); the LOO grid's first ridge."""
-    eps_selection: str = "fixed"
-    """'fixed' uses eps; 'loo' picks eps (and ridge) minimising the leave-one-out error."""
+    eps_selection: str = "loo"
+    """'loo' picks eps (and ridge) minimising the leave-one-out error on the grid ``eps_factors``
+    times ``eps`` (the paper's cross-validation, in Rippa's closed form); 'fixed' uses eps, as
+    the glis package does. One fixed width is wrong somewhere: too wide for the narrow valley
+    of a 3-D Rosenbrock, too narrow for 20-D (bench/glis_speed.py)."""
     eps_factors: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
     """LOO grid of eps as multiples of ``eps``."""
     ridge_values: tuple[float, ...] = ()
@@ -109,15 +120,17 @@ class GLISSettings:
     """Acquisition minimiser: 'search' (random batch + shrinking local refinement) or 'pso'."""
     acq_global: int = 256
     """'search': uniform random points of the first batch."""
-    acq_rounds: int = 6
+    acq_rounds: int = 5
     """'search': refinement rounds after the first batch."""
     acq_elite: int = 8
     """'search': best points refined in each round."""
-    acq_children: int = 24
-    """'search': random children drawn around each elite point per round."""
+    acq_children: int = 12
+    """'search': random children drawn around each elite point per round. 760 acquisition values
+    per proposal by default (280 + 5 x 8 x 12): twice as many (6 rounds of 24) changed no
+    budget's verdict against the glis package and cost 20 % more time (bench/glis_speed.py)."""
     acq_step: float = 0.2
     """'search': standard deviation of the first refinement round, fraction of the box width."""
-    acq_shrink: float = 0.5
+    acq_shrink: float = 0.4
     """'search': factor applied to the refinement step after each round."""
     swarm: int = 64
     """'pso': particles of the vectorised swarm."""
@@ -129,11 +142,12 @@ class GLISSettings:
     """'pso': improvement threshold of the stop, relative to dF."""
     seed_best: int = 8
     """The best samples, jittered, start the acquisition search (exploitation starts near them)."""
-    transform: str = "none"
-    """Values the surrogate interpolates: 'none' f itself (GLIS); 'log' log(f - min f + tau) with
-    tau = ``log_offset`` (median f - min f), recomputed at every fit. Where f spans decades (a
-    decoder's bad corners, crashed experiments) the raw interpolant is dominated by the large
-    values and flat where the optimum is; the log keeps the order and resolves the bottom."""
+    transform: str = "log"
+    """Values the surrogate interpolates: 'log' log(f - min f + tau) with tau = ``log_offset``
+    (median f - min f), recomputed at every fit; 'none' f itself (the glis package and the
+    papers). Where f spans decades (Rosenbrock, a decoder's bad corners, crashed experiments)
+    the raw interpolant is dominated by the large values and flat where the optimum is; the log
+    keeps the order and resolves the bottom. delta dF then weighs exploration in log units."""
     log_offset: float = 0.1
     """'log': tau as a fraction of the spread between the median and the best sample."""
 
@@ -162,8 +176,12 @@ class GLISSettings:
             raise ConfigError(f"acq_step must be > 0 and acq_shrink in (0, 1], got {self.acq_step!r}, {self.acq_shrink!r}")
         if not self.svd_tol > 0:
             raise ConfigError(f"svd_tol must be > 0, got {self.svd_tol!r}")
-        object.__setattr__(self, "eps_factors", tuple(float(v) for v in self.eps_factors))
-        object.__setattr__(self, "ridge_values", tuple(float(v) for v in self.ridge_values))
+        for name in ("eps_factors", "ridge_values"):
+            value = getattr(self, name)
+            try:
+                object.__setattr__(self, name, tuple(float(v) for v in value))
+            except (TypeError, ValueError):
+                raise ConfigError(f"{name} must be a sequence of numbers, got {value!r}") from None
         if not self.eps_factors or min(self.eps_factors) <= 0:
             raise ConfigError(f"eps_factors must be positive numbers, got {self.eps_factors!r}")
         if self.ridge_values and min(self.ridge_values) < 0:

@@ -168,6 +168,7 @@ def test_proposal_minimises_the_acquisition_better_than_random_points():
         ("eps_factors", (), "eps_factors"),
         ("transform", "sqrt", "transform must be"),
         ("log_offset", 0.0, "log_offset must be"),
+        ("ridge_values", "1e-6,1e-3", "ridge_values must be a sequence of numbers"),
     ],
 )
 def test_bad_settings_are_rejected(field, value, match):
@@ -215,9 +216,14 @@ def test_log_transform_keeps_the_order_and_ignores_shift_and_scale_of_f():
     assert (lo[1] - lo[0]) / (base.max() - base.min()) > (np.sort(F)[1] - F.min()) / (F.max() - F.min())
 
 
+def test_defaults_choose_the_width_by_loo_on_log_values():
+    s = GLISSettings()
+    assert (s.eps_selection, s.transform) == ("loo", "log")
+
+
 def test_no_transform_interpolates_f_itself():
     g = run(GLIS(LOWER, UPPER, seed=1), bowl, 8)
-    opt = GLIS(LOWER, UPPER, seed=1)
+    opt = GLIS(LOWER, UPPER, seed=1, settings=GLISSettings(transform="none"))
     for x, f in zip(g.X, g.F):
         opt.tell(x, f)
     np.testing.assert_array_equal(opt.surrogate_values(), g.F)

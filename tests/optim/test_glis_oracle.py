@@ -100,3 +100,29 @@ def test_optimisation_quality_comparable_to_the_package(monkeypatch):
     # Both get within a few thousandths of the minimum in 25 evaluations; calib at most 2x further.
     assert gap_theirs < 0.02
     assert gap_ours <= 2.0 * gap_theirs + 1e-3, (f_star, ours, theirs)
+
+
+def _rosenbrock(x: np.ndarray) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2))
+
+
+@pytest.mark.slow
+def test_default_glis_reaches_the_package_on_rosenbrock(monkeypatch):
+    # calib's defaults (LOO width, log surrogate) against the package's on the problem the papers
+    # use, with the papers' delta for it; seed k of each is paired. The package's PSO is capped
+    # at 200 iterations (it stops earlier on most proposals) to keep the test short.
+    monkeypatch.setattr(solvers, "facquisition", solvers.facquisition.py_func)
+    lower, upper = -2.5 * np.ones(2), 2.5 * np.ones(2)
+    budget = 25
+    ours, theirs = [], []
+    for seed in range(3):
+        ours.append(run(GLIS(lower, upper, seed, settings=GLISSettings(delta=0.1)), _rosenbrock, budget).best_f)
+        np.random.seed(seed)  # the package draws from numpy's global RNG (pyswarm, pyDOE)
+        prob = solvers.GLIS(bounds=(lower, upper), delta=0.1, display=0, PSOiters=200)
+        with contextlib.redirect_stdout(io.StringIO()):
+            prob.solve(lambda x: np.float64(_rosenbrock(x)), budget)
+        theirs.append(float(prob.fbest))
+    ours, theirs = np.array(ours), np.array(theirs)
+    assert np.median(ours) <= np.median(theirs), (ours, theirs)
+    assert np.sum(ours <= theirs) >= 2, (ours, theirs)
