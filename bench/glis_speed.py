@@ -14,12 +14,12 @@ package's own (inverse-quadratic RBF, pyDOE maximin LHS of 2 n points, pyswarm P
 Seed k of calib and seed k of the package optimise the same function (a paired comparison).
 
 For every budget along the way (10, 20, ..., ``--budget``) the table gives the median over
-seeds of the best value so far of each, and the paired per-seed comparison: wins / ties /
-losses of calib, and the median over seeds of log10(calib best / package best) with a 95 %
-bootstrap interval (negative: calib lower). A cell is "ok" when that paired median is <= 0 and
-calib wins at least as many seeds as it loses, "better" when moreover the interval lies below 0.
-(The medians of the family's values mix instances of different scales; the paired ratio does
-not.)
+seeds of the best value so far of each, and the paired per-seed comparison of log10(best) by
+calib.compare: the mean of log10(calib best / package best) with its 95 % bootstrap interval
+(negative: calib lower), wins / ties / losses of calib, and the verdict (better or worse only
+where the interval excludes 0). A budget meets the target when calib is not worse there in
+either sense: mean log ratio <= 0 and at least as many wins as losses. (The medians of the
+family's values mix instances of different scales; the paired log ratios do not.)
 
 Time: optimiser time (ask + tell, or initialize + update) per evaluation, summed over the run;
 the ratio is package time / calib time, the median over the paired seeds. Target (issue 17):
@@ -48,6 +48,7 @@ import time
 
 import numpy as np
 
+from calib.compare import paired
 from calib.optim.glis import GLIS, GLISSettings
 from calib.problems import parse_options
 from calib.problems.rosenbrock import RosenbrockFamily
@@ -109,19 +110,6 @@ def run_package(n: int, theta: np.ndarray, seed: int, budget: int) -> dict:
     return {"time": elapsed, "values": values}
 
 
-def paired(calib_best: np.ndarray, package_best: np.ndarray, rng: np.random.Generator) -> dict:
-    """Wins/ties/losses of calib and the median log10 ratio with a 95 % bootstrap interval."""
-    tiny = 1e-300
-    r = np.log10(np.maximum(calib_best, tiny)) - np.log10(np.maximum(package_best, tiny))
-    close = np.isclose(calib_best, package_best, rtol=1e-9, atol=1e-12)
-    wins = int(np.sum((calib_best < package_best) & ~close))
-    losses = int(np.sum((calib_best > package_best) & ~close))
-    boot = np.median(r[rng.integers(0, len(r), (2000, len(r)))], axis=1)
-    lo, hi = np.quantile(boot, [0.025, 0.975])
-    return {"wins": wins, "ties": len(r) - wins - losses, "losses": losses,
-            "log_ratio": float(np.median(r)), "ci": (float(lo), float(hi))}
-
-
 def budgets_of(budget: int) -> list[int]:
     return sorted(set(range(10, budget + 1, 10)) | {budget})
 
@@ -143,7 +131,6 @@ def main() -> None:
     with contextlib.redirect_stdout(io.StringIO()):
         run_package(2, np.array([100.0, 1.0, 1.0]), 0, 6)
 
-    rng = np.random.default_rng(0)
     report, all_ok = [], True
     for problem in args.problems:
         for n in args.dims:
@@ -161,11 +148,11 @@ def main() -> None:
             for b in budgets:
                 cb = np.array([min(r["values"][:b]) for r in runs["calib"]])
                 pb = np.array([min(r["values"][:b]) for r in runs["package"]])
-                st = paired(cb, pb, rng)
-                ok = bool(st["log_ratio"] <= 0 and st["wins"] >= st["losses"])
+                cmp = paired(np.log10(cb), np.log10(pb), names=("calib", "glis package"), budget=b)
+                ok = bool(cmp.mean_difference <= 0 and cmp.wins >= cmp.losses)
                 all_ok &= ok
-                rows.append({"budget": b, "calib": float(np.median(cb)), "package": float(np.median(pb)), **st,
-                             "ok": ok})
+                rows.append({"calib": float(np.median(cb)), "package": float(np.median(pb)), **cmp.to_dict(),
+                             "target": ok})
             all_ok &= ratio >= 5
             report.append({"problem": problem, "n": n, "speed_ratio": ratio,
                            "calib_s_per_eval": float(np.median([r["time"] for r in runs["calib"]])) / args.budget,
@@ -177,13 +164,14 @@ def main() -> None:
     for rep in report:
         print(f"\n{rep['problem']} n={rep['n']}: package / calib time {rep['speed_ratio']:.1f}x "
               f"({rep['package_s_per_eval'] * 1e3:.1f} vs {rep['calib_s_per_eval'] * 1e3:.2f} ms per evaluation)")
-        print(f"{'budget':>6} {'calib':>11} {'package':>11} {'W-T-L':>8} {'log10 ratio [95% CI]':>26}  verdict")
+        print(f"{'budget':>6} {'calib':>11} {'package':>11} {'log10 ratio [95% interval]':>28} {'W-T-L':>8} "
+              f"{'verdict':>9}  target")
         for row in rep["rows"]:
+            ci = f"{row['mean_difference']:+.2f} [{row['low']:+.2f}, {row['high']:+.2f}]"
             wtl = f"{row['wins']}-{row['ties']}-{row['losses']}"
-            ci = f"{row['log_ratio']:+.2f} [{row['ci'][0]:+.2f}, {row['ci'][1]:+.2f}]"
-            print(f"{row['budget']:>6} {row['calib']:>11.4g} {row['package']:>11.4g} {wtl:>8} {ci:>26}  "
-                  f"{('better' if row['ci'][1] < 0 else 'ok') if row['ok'] else 'WORSE'}")
-    print(f"\ntarget (paired median log10 ratio <= 0 and wins >= losses at every n and budget, "
+            print(f"{row['budget']:>6} {row['calib']:>11.4g} {row['package']:>11.4g} {ci:>28} {wtl:>8} "
+                  f"{row['verdict']:>9}  {'met' if row['target'] else 'MISSED'}")
+    print(f"\ntarget (mean paired log10 ratio <= 0 and wins >= losses at every n and budget, "
           f">= 5x faster): {'MET' if all_ok else 'MISSED'}")
     if args.out:
         with open(args.out, "w") as fh:

@@ -24,8 +24,9 @@ scaled to [-1, 1], a maximin LHS of 2 n points, f not rescaled) are calib's too.
 
 Against the package, paired seed by seed on the plain Rosenbrock function and the paper's
 family at n = 3 and 20 with the papers' delta = 0.1, the defaults are at least as good at
-every budget from 10 to 100 and ~10x better at 100 evaluations (``bench/glis_speed.py``); the
-package's own surrogate (fixed eps, raw f) loses to it at some budgets at n = 3.
+every budget from 10 to 100; at 100 evaluations their best value is 7-20x lower, except on the
+3-D family (15 % lower) (``bench/glis_speed.py``). With the package's surrogate (fixed eps,
+raw f) calib loses to the package at some budgets at n = 3.
 
 State is incremental: the matrix of squared distances between scaled samples grows by one row
 per tell, so a fit costs one factorisation of an N x N matrix (Cholesky when the condition
@@ -98,8 +99,8 @@ class GLISSettings:
     eps_selection: str = "loo"
     """'loo' picks eps (and ridge) minimising the leave-one-out error on the grid ``eps_factors``
     times ``eps`` (the paper's cross-validation, in Rippa's closed form); 'fixed' uses eps, as
-    the glis package does. One fixed width is wrong somewhere: too wide for the narrow valley
-    of a 3-D Rosenbrock, too narrow for 20-D (bench/glis_speed.py)."""
+    the glis package does. One fixed width is wrong somewhere: on Rosenbrock with eps = 1 the
+    grid settles on eps = 2 (narrower RBFs) at n = 3 and 0.25 (wider) at n = 20."""
     eps_factors: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
     """LOO grid of eps as multiples of ``eps``."""
     ridge_values: tuple[float, ...] = ()
