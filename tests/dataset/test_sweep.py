@@ -107,7 +107,7 @@ def test_optimizer_defaults_are_recorded_and_compared(tmp_path):
     path = out / "manifest.json"
     manifest = json.loads(path.read_text())
     recorded = manifest["settings"]["optimizer_settings"]
-    assert recorded["delta"] == 0.5 and recorded["transform"] == "none" and manifest["settings"]["optimizer_options"] == {}
+    assert recorded["delta"] == 0.5 and recorded["transform"] == "log" and manifest["settings"]["optimizer_options"] == {}
     manifest["settings"]["optimizer_settings"]["delta"] = 0.1
     path.write_text(json.dumps(manifest))
     with pytest.raises(DataError, match=r"settings.optimizer_settings.delta: 0.1 -> 0.5"):
