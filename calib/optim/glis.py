@@ -25,7 +25,7 @@ scaled to [-1, 1], a maximin LHS of 2 n points, f not rescaled) are calib's too.
 Against the package, paired seed by seed on the plain Rosenbrock function and the paper's
 family at n = 3 and 20 with the papers' delta = 0.1, the defaults are at least as good at
 every budget from 10 to 100; at 100 evaluations their best value is 7-20x lower, except on the
-3-D family (15 % lower) (``bench/glis_speed.py``). With the package's surrogate (fixed eps,
+3-D family (about 20 % lower) (``bench/glis_speed.py``). With the package's surrogate (fixed eps,
 raw f) calib loses to the package at some budgets at n = 3.
 
 State is incremental: the matrix of squared distances between scaled samples grows by one row
