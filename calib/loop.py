@@ -102,10 +102,15 @@ class ExperimentSettings:
     """A step slower than compute_limit Ts stops the experiment."""
     calc_budget: float = 0.8
     """J_calc penalises compute time above calc_budget Ts."""
+    first_input: str = "zero"
+    """Input over the first sample [0, Ts): 'zero' (nothing has been computed yet) or
+    'cold_start' (the untimed cold-start solve from x_hat[0|-1], which the authors' code applies)."""
 
     def __post_init__(self) -> None:
         if self.timing not in ("model", "measured"):
             raise ConfigError(f"timing must be 'model' or 'measured', got {self.timing!r}")
+        if self.first_input not in ("zero", "cold_start"):
+            raise ConfigError(f"first_input must be 'zero' or 'cold_start', got {self.first_input!r}")
         if self.clock not in ("wall", "cpu"):
             raise ConfigError(f"clock must be 'wall' or 'cpu', got {self.clock!r}")
         if not self.T_exp > 0:
@@ -396,7 +401,6 @@ def run_experiment(
     n_var = controller.n_var
     limit = settings.compute_limit * Ts
     max_iter = timing.max_iterations(n_var, limit)
-    controller.set_max_iter(min(max_iter, mpc.max_iter))
     info.update(n_var=n_var, n_con=controller.structure.m, max_iter=min(max_iter, mpc.max_iter))
     # In model mode T_calc exceeds the limit exactly from this iteration count on, so the loop
     # compares counts and T_calc is computed for the whole run at its end.
@@ -405,9 +409,12 @@ def run_experiment(
     ny_p = ny * mpc.N_p
     ref_flat = ref_all.ravel()
     # Cold start outside the loop and untimed, as the authors did (it costs 10-25x a warm solve).
-    controller.step(observer.x_hat, np.zeros(nu), ref_flat[ny : ny + ny_p])
+    # Being untimed, it runs to the solver's own cap: capped at the deadline's count, a cold
+    # start that needs more ended unsolved and left the first timed steps without a warm start.
+    cold = controller.step(observer.x_hat, np.zeros(nu), ref_flat[ny : ny + ny_p])
+    controller.set_max_iter(min(max_iter, mpc.max_iter))
 
-    u_applied = np.zeros(nu)
+    u_applied = cold.u.copy() if settings.first_input == "cold_start" and cold.solved else np.zeros(nu)
     perf = time.perf_counter if settings.clock == "wall" else time.thread_time
     v_all, d_all = noise.v, noise.d
     x_hat = observer.x_hat

@@ -1,4 +1,4 @@
-"""Linear models for the MPC: linearisation of a nonlinear model and exact ZOH discretisation.
+"""Linear models for the MPC: linearisation of a nonlinear model and its discretisation (exact ZOH, or forward Euler as in the authors' code).
 
 The MPC and the observer work on the plant linearised at an operating point (the upright
 equilibrium for the cart-pole) and discretised with a zero-order hold at the sample time Ts.
@@ -61,6 +61,22 @@ def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray
     M[:nx, nx:] = B
     E = scipy.linalg.expm(M * Ts)
     return E[:nx, :nx].copy(), E[:nx, nx:].copy()
+
+
+def euler(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Forward-Euler discretisation (I + A Ts, B Ts): what the authors' reference code uses.
+
+    Cruder than :func:`zoh` (Bd has no Ts^2 / 2 term, so the model sees no direct effect of
+    the input on the position within one sample); kept to reproduce their experiment.
+    """
+    if not Ts > 0:
+        raise ConfigError(f"sample time must be positive, got {Ts!r}")
+    A = np.asarray(A, dtype=float)
+    return np.eye(A.shape[0]) + A * Ts, np.asarray(B, dtype=float) * Ts
+
+
+DISCRETISATIONS = {"zoh": zoh, "euler": euler}
+"""Discretisations by name (the cart-pole's ``discretisation`` option)."""
 
 
 def linearise_casadi(f, x0: np.ndarray, u0: np.ndarray, params: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

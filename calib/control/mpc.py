@@ -119,6 +119,10 @@ class MPCSettings:
     """Quadratic weight of the soft-bound slacks."""
     max_iter: int = 4000
     """OSQP iteration cap (the loop lowers it to the count that would exceed 2 Ts)."""
+    accept_inaccurate: bool = True
+    """Count OSQP's 'solved inaccurate' (the iteration cap reached with only the 10x looser
+    tolerances met) as solved. The authors' code stopped the experiment on any status but
+    'solved'."""
     osqp: OSQPOptions = field(default_factory=OSQPOptions)
     """Solver settings."""
 
@@ -400,10 +404,12 @@ class QPResult:
     iterations: int
     solve_time: float
     """OSQP's own solve time (its wall clock), s."""
+    accept_inaccurate: bool = True
+    """Whether 'solved inaccurate' counts as solved (:attr:`MPCSettings.accept_inaccurate`)."""
 
     @property
     def solved(self) -> bool:
-        return self.status in ("solved", "solved inaccurate")
+        return self.status == "solved" or (self.accept_inaccurate and self.status == "solved inaccurate")
 
 
 class MPCController:
@@ -462,4 +468,5 @@ class MPCController:
         else:
             self._z = self._y = None
             u0 = np.zeros(self.structure.nu)
-        return QPResult(u=u0, status=status, iterations=info.iter, solve_time=info.solve_time)
+        return QPResult(u=u0, status=status, iterations=info.iter, solve_time=info.solve_time,
+                        accept_inaccurate=self.settings.accept_inaccurate)

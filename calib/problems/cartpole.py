@@ -89,8 +89,14 @@ class Decoded:
     W_v: np.ndarray
 
 
-def decode_x(x: np.ndarray) -> Decoded:
-    """N_p rounded, N_u = round(N_p fraction), Ts floored to whole ms, tolerances from log10."""
+def decode_x(x: np.ndarray, authors: bool = False) -> Decoded:
+    """N_p rounded, N_u = round(N_p fraction), Ts floored to whole ms, tolerances from log10.
+
+    ``authors=True`` decodes as the authors' code did: Ts floored twice with float ``//``
+    (``(x // 1e-3) * 1e-3``, then again), which turns 30.18 ms into 29 ms and 23.5 ms into
+    22 ms; and the two tolerances swapped (pyMPC passes ``eps_abs=self.eps_rel``), so x[6]
+    becomes OSQP's relative and x[7] its absolute tolerance.
+    """
     x = np.asarray(x, dtype=float).ravel()
     if x.shape != (14,):
         raise ConfigError(f"x has shape {x.shape}, expected (14,)")
@@ -98,12 +104,62 @@ def decode_x(x: np.ndarray) -> Decoded:
         raise ConfigError(f"x has non-finite entries: {x.tolist()}")
     N_p = int(min(max(round(x[3]), 5), 300))
     N_u = int(min(max(round(N_p * x[4]), 1), N_p))
-    # The small offset keeps 0.020 from flooring to 19 ms through binary rounding.
-    Ts_ms = max(1, int(math.floor(x[5] * 1000.0 + 1e-6)))
+    if authors:
+        Ts_ms = max(1, int(((float(x[5]) // 1e-3) * 1e-3) // 1e-3))
+        eps_abs, eps_rel = 10.0 ** float(x[7]), 10.0 ** float(x[6])
+    else:
+        # The small offset keeps 0.020 from flooring to 19 ms through binary rounding.
+        Ts_ms = max(1, int(math.floor(x[5] * 1000.0 + 1e-6)))
+        eps_abs, eps_rel = 10.0 ** float(x[6]), 10.0 ** float(x[7])
     return Decoded(
         q_du=float(x[0]), q_y=(float(x[1]), float(x[2])), N_p=N_p, N_u=N_u, Ts=Ts_ms / 1000.0,
-        eps_abs=10.0 ** float(x[6]), eps_rel=10.0 ** float(x[7]), W_w=x[8:12].copy(), W_v=x[12:14].copy(),
+        eps_abs=eps_abs, eps_rel=eps_rel, W_w=x[8:12].copy(), W_v=x[12:14].copy(),
     )
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Defaults that the ``profile`` option switches together (each can still be overridden)."""
+
+    disturbance_std: float
+    """Std of the coloured input force, N."""
+    discretisation: str
+    """'zoh' (exact) or 'euler' (forward Euler) for the MPC's and the observer's model."""
+    decoding: str
+    """'calib' or 'authors' (their Ts flooring and tolerance order, :func:`decode_x`)."""
+    first_input: str
+    """Input over the first sample: 'zero' or 'cold_start' (see :class:`calib.loop.ExperimentSettings`)."""
+    accept_inaccurate: bool
+    """Whether OSQP's 'solved inaccurate' counts as solved."""
+    osqp: dict
+    """OSQP settings over :class:`calib.control.mpc.OSQPOptions` (empty: calib's)."""
+    c0: float | None = None
+    """Timing constants of the profile, s and s per iteration and QP variable (None: this machine's)."""
+    c_it: float | None = None
+
+
+AUTHORS_RHO_INTERVAL = 100
+"""Adaptive-rho interval of the authors profile (placeholder, fitted below)."""
+AUTHORS_C0 = 330e-6
+"""Per-step time of the authors' loop, s (placeholder, fitted below)."""
+AUTHORS_C_IT = 40e-9
+"""Time per OSQP iteration and calib QP variable in the authors' loop, s (placeholder)."""
+
+EXPERIMENT_PROFILES = {
+    # REFERENCE.md as calib reads it: 0.1 N, exact discretisation, tolerances as named.
+    "calib": Profile(disturbance_std=0.1, discretisation="zoh", decoding="calib", first_input="zero",
+                     accept_inaccurate=True, osqp={}),
+    # What the authors' code actually ran (../shared/authors-configs.md, bench/authors_fidelity.py).
+    "authors": Profile(
+        disturbance_std=1e-4, discretisation="euler", decoding="authors", first_input="cold_start",
+        accept_inaccurate=False,
+        # OSQP 0.6.7's defaults as pyMPC left them; 0.6.7 picked the adaptive-rho interval from
+        # measured time, a fixed one keeps calib's runs reproducible.
+        osqp={"alpha": 1.6, "check_termination": 25, "warm_start": "previous", "adaptive_rho_interval": AUTHORS_RHO_INTERVAL},
+        c0=AUTHORS_C0, c_it=AUTHORS_C_IT,
+    ),
+}
+"""The ``profile`` option of the cart-pole."""
 
 
 def default_fmu() -> Path:
@@ -130,7 +186,15 @@ class CartPoleFamily(BaseFamily):
     - ``fmu``: the FMU (default ``fmus/CartPole.fmu``; its CasADi model must sit beside it).
     - ``observer_start``: ``true`` (x_hat starts at the true initial state, as the authors) or ``zero``.
     - ``osqp``: OSQP settings overriding :class:`calib.control.mpc.OSQPOptions`.
-    - ``disturbance_std``: std of the coloured input force, N (0.1).
+    - ``disturbance_std``: std of the coloured input force, N (0.1; 1e-4 under ``profile=authors``).
+    - ``profile``: ``calib`` (default) or ``authors``: what the authors' code actually ran
+      (:data:`EXPERIMENT_PROFILES`): 1e-4 N disturbance, their Ts flooring and tolerance order,
+      forward Euler, OSQP 0.6.7's settings, the cold-start input applied over the first sample,
+      'solved inaccurate' as a QP failure, and timing constants fitted to their loop. The
+      options below and ``osqp``, ``c0``, ``c_it`` override single parts of it.
+    - ``discretisation``: ``zoh`` or ``euler``.
+    - ``first_input``: ``zero`` or ``cold_start``.
+    - ``accept_inaccurate``: ``true`` or ``false``.
     """
 
     name = "cartpole"
@@ -156,10 +220,22 @@ class CartPoleFamily(BaseFamily):
         observer_start: str = "true",
         clock: str = "wall",
         osqp: dict | None = None,
-        disturbance_std: float = 0.1,
+        disturbance_std: float | None = None,
+        profile: str | None = None,
+        discretisation: str | None = None,
+        first_input: str | None = None,
+        accept_inaccurate: bool | None = None,
     ):
+        from calib.control.linear import DISCRETISATIONS
         from calib.loop import ExperimentSettings
 
+        if profile is not None and profile not in EXPERIMENT_PROFILES:
+            raise ConfigError(f"profile must be one of {sorted(EXPERIMENT_PROFILES)}, got {profile!r}")
+        prof = EXPERIMENT_PROFILES[profile or "calib"]
+        if discretisation is not None and discretisation not in DISCRETISATIONS:
+            raise ConfigError(f"discretisation must be one of {sorted(DISCRETISATIONS)}, got {discretisation!r}")
+        if accept_inaccurate is not None and not isinstance(accept_inaccurate, bool):
+            raise ConfigError(f"accept_inaccurate must be true or false, got {accept_inaccurate!r}")
         if mpc_model not in ("true", "nominal"):
             raise ConfigError(f"mpc_model must be 'true' or 'nominal', got {mpc_model!r}")
         if reference not in PROFILES:
@@ -175,14 +251,21 @@ class CartPoleFamily(BaseFamily):
             "reference": reference, "fmu": None if fmu is None else str(fmu), "observer_start": observer_start,
             "clock": clock,
             "osqp": None if osqp is None else dict(osqp),
-            "disturbance_std": float(disturbance_std),
+            "disturbance_std": float(prof.disturbance_std if disturbance_std is None else disturbance_std),
+            # Stored as given: None keeps the spec of a default family what it was before profiles.
+            "profile": profile, "discretisation": discretisation, "first_input": first_input,
+            "accept_inaccurate": accept_inaccurate,
         }
+        self.profile = prof
+        self.discretisation = prof.discretisation if discretisation is None else discretisation
+        self.accept_inaccurate = prof.accept_inaccurate if accept_inaccurate is None else accept_inaccurate
         # REFERENCE.md: 0.1 N. The authors' code meant the same but normalised its filter with
         # python-control's discrete impulse response, whose impulse has area 1 (height 1/dt):
         # the force it actually applied had a std of about 0.1 * 1 ms = 1e-4 N. Pass
         # disturbance_std=1e-4 to reproduce their numbers.
         self.settings = ExperimentSettings(T_exp=float(T_exp), timing=timing, clock=clock,
-                                           disturbance_std=float(disturbance_std))
+                                           disturbance_std=self.options["disturbance_std"],
+                                           first_input=prof.first_input if first_input is None else first_input)
         self.theta_space = theta_space()
         self.x_space = x_space()
         self.nominal = THETA_O.copy() if nominal_theta is None else self.theta_space.check(np.asarray(nominal_theta, float), "nominal_theta")
@@ -190,7 +273,7 @@ class CartPoleFamily(BaseFamily):
         from calib.control.mpc import OSQPOptions
 
         try:
-            self.osqp = OSQPOptions(**(osqp or {}))
+            self.osqp = OSQPOptions(**{**prof.osqp, **(osqp or {})})
         except TypeError as exc:
             raise ConfigError(f"osqp options: {exc}") from None
         self._timing = None
@@ -218,6 +301,10 @@ class CartPoleFamily(BaseFamily):
             o = self.options
             if o["c0"] is not None:
                 self._timing = TimingModel(c0=float(o["c0"]), c_it=float(o["c_it"]), kappa=o["kappa"], source="explicit")
+            elif self.profile.c0 is not None:
+                # The profile's constants describe the authors' loop, not calib's on this machine.
+                self._timing = TimingModel(c0=self.profile.c0, c_it=self.profile.c_it, kappa=o["kappa"],
+                                           source=f"profile {o['profile']}")
             else:
                 self._timing = load_timing(kappa=o["kappa"], path=o["timing_file"])
         return self._timing
@@ -246,20 +333,20 @@ class CartPoleFamily(BaseFamily):
     # --- the experiment ------------------------------------------------------------------------
     def design(self, x: np.ndarray, theta: np.ndarray):
         """Controller of one experiment: linearised, discretised model and the decoded tuning."""
-        from calib.control.linear import linearise_casadi, zoh
+        from calib.control.linear import DISCRETISATIONS, linearise_casadi
         from calib.control.mpc import MPCSettings
         from calib.loop import ControllerDesign
 
-        dec = decode_x(x)
+        dec = decode_x(x, authors=self.profile.decoding == "authors")
         th = theta if self.options["mpc_model"] == "true" else self.nominal
         model = self.model()
         params = model.parameter_vector(dict(zip(THETA_NAMES, map(float, th))))
         A, B = linearise_casadi(model.ode, np.zeros(4), np.zeros(1), params)
-        Ad, Bd = zoh(A, B, dec.Ts)
+        Ad, Bd = DISCRETISATIONS[self.discretisation](A, B, dec.Ts)
         C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
         mpc = MPCSettings(
             N_p=dec.N_p, N_u=dec.N_u, Ts=dec.Ts, q_y=dec.q_y, q_du=dec.q_du, eps_abs=dec.eps_abs, eps_rel=dec.eps_rel,
-            osqp=self.osqp,
+            osqp=self.osqp, accept_inaccurate=self.accept_inaccurate,
         )
         x0_hat = np.array(X0_PLANT) if self.options["observer_start"] == "true" else None
         return ControllerDesign(Ad=Ad, Bd=Bd, C=C, mpc=mpc, W_w=dec.W_w, W_v=dec.W_v, x0_hat=x0_hat)
