@@ -102,6 +102,11 @@ class ExperimentSettings:
     """A step slower than compute_limit Ts stops the experiment."""
     calc_budget: float = 0.8
     """J_calc penalises compute time above calc_budget Ts."""
+    noise_stream: str = "calib"
+    """Where the measurement noise comes from: 'calib' (a stream spawned from the seed) or
+    'authors' (their legacy ``np.random.seed(seed)`` stream, in their order: one draw per ms of
+    the experiment plus 20 filter time constants for the disturbance first, then p and psi at
+    each sample), so a run sees the same noise as theirs with the same seed."""
     first_input: str = "zero"
     """Input over the first sample [0, Ts): 'zero' (nothing has been computed yet) or
     'cold_start' (the untimed cold-start solve from x_hat[0|-1], which the authors' code applies)."""
@@ -109,6 +114,8 @@ class ExperimentSettings:
     def __post_init__(self) -> None:
         if self.timing not in ("model", "measured"):
             raise ConfigError(f"timing must be 'model' or 'measured', got {self.timing!r}")
+        if self.noise_stream not in ("calib", "authors"):
+            raise ConfigError(f"noise_stream must be 'calib' or 'authors', got {self.noise_stream!r}")
         if self.first_input not in ("zero", "cold_start"):
             raise ConfigError(f"first_input must be 'zero' or 'cold_start', got {self.first_input!r}")
         if self.clock not in ("wall", "cpu"):
@@ -152,7 +159,12 @@ class Noise:
         ss = np.random.SeedSequence(int(seed))
         meas_ss, dist_ss = ss.spawn(2)
         std = np.asarray(settings.noise_std)
-        self.v = np.random.default_rng(meas_ss).standard_normal((n_steps, len(std))) * std
+        if settings.noise_stream == "authors":
+            legacy = np.random.RandomState(int(seed))
+            legacy.standard_normal(int(settings.T_exp // 1e-3) + int(20.0 / settings.disturbance_bandwidth // 1e-3))
+            self.v = legacy.standard_normal((n_steps, len(std))) * std
+        else:
+            self.v = np.random.default_rng(meas_ss).standard_normal((n_steps, len(std))) * std
         self.d = np.column_stack(
             [
                 _coloured(np.random.default_rng(s), n_steps, Ts, settings.disturbance_bandwidth, settings.disturbance_std)

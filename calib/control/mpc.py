@@ -123,6 +123,10 @@ class MPCSettings:
     """Count OSQP's 'solved inaccurate' (the iteration cap reached with only the 10x looser
     tolerances met) as solved. The authors' code stopped the experiment on any status but
     'solved'."""
+    formulation: str = "calib"
+    """'calib' (the QP of this module's docstring) or 'pympc' (the QP of the authors' pyMPC,
+    :func:`build_qp_pympc`). Both have the same optimum up to the bug noted there, but OSQP
+    stopped after a few tens of iterations lands on different points of the two."""
     osqp: OSQPOptions = field(default_factory=OSQPOptions)
     """Solver settings."""
 
@@ -136,6 +140,8 @@ class MPCSettings:
         for name in ("eps_abs", "eps_rel"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.formulation not in ("calib", "pympc"):
+            raise ConfigError(f"formulation must be 'calib' or 'pympc', got {self.formulation!r}")
         if self.max_iter < 1:
             raise ConfigError(f"max_iter must be >= 1, got {self.max_iter!r}")
         for name in ("q_y", "u_max", "du_rate", "y_max"):
@@ -384,6 +390,74 @@ def build_qp(settings: MPCSettings, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarra
     return structure, data
 
 
+def build_qp_pympc(settings: MPCSettings, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray) -> tuple[QPStructure, QPData]:
+    """The QP as the authors' pyMPC builds it, for ``profile=authors`` (scipy.sparse, no CasADi).
+
+    z = [x_0 .. x_Np, u_0 .. u_{Nu-1}, e_0 .. e_Np] with a slack e_j per state (not only per
+    bounded output), cost 1/2 (sum_{j=0}^{Np} x_j' Qx x_j + Q_du dU' dU + w_eps e' e) + q' z with
+    Qx = C' diag(q_y) C (x_0 included, though it is fixed), rows [-x_{j+1} + Ad x_j + Bd u = 0,
+    x_min <= x + e <= x_max, u bounds, du bounds]. Their du block ends with the row -u_{Nu-1},
+    so it also bounds |u_{Nu-1}| <= du_max: kept, as it is what ran. Reference row j of the
+    preview weighs x_j (j >= 1); x_0's linear term is left out since x_0 is fixed.
+    """
+    nx, nu = Bd.shape
+    ny = C.shape[0]
+    Np, Nu = settings.N_p, settings.N_u
+    if len(settings.q_y) != ny:
+        raise ConfigError(f"q_y has {len(settings.q_y)} entries but the model has {ny} outputs")
+    C = np.asarray(C, float)
+    Qx = C.T @ np.diag(settings.q_y) @ C
+    iDu = 2 * np.eye(Nu) - np.eye(Nu, k=1) - np.eye(Nu, k=-1)
+    iDu[Nu - 1, Nu - 1] = 1
+    n_e = (Np + 1) * nx
+    P = sp.block_diag([sp.kron(sp.eye(Np + 1), Qx), sp.kron(iDu, settings.q_du * np.eye(nu)),
+                       settings.slack_weight * sp.eye(n_e)], format="csc")
+    Ax = sp.kron(sp.eye(Np + 1), -sp.eye(nx)) + sp.kron(sp.eye(Np + 1, k=-1), Ad)
+    iBu = sp.vstack([sp.csc_matrix((1, Nu)), sp.eye(Nu)])
+    if Nu < Np:
+        iBu = sp.vstack([iBu, sp.hstack([sp.csc_matrix((Np - Nu, Nu - 1)), np.ones((Np - Nu, 1))])])
+    Bu = sp.kron(iBu, Bd)
+    zeros_e = sp.csc_matrix((Ax.shape[0], n_e))
+    A_dyn = sp.hstack([Ax, Bu, zeros_e])
+    A_x = sp.hstack([sp.eye(n_e), sp.csc_matrix((n_e, Nu * nu)), sp.eye(n_e)])
+    A_u = sp.hstack([sp.csc_matrix((Nu * nu, n_e)), sp.eye(Nu * nu), sp.csc_matrix((Nu * nu, n_e))])
+    first = sp.hstack([sp.csc_matrix((nu, n_e)), sp.eye(nu, Nu * nu), sp.csc_matrix((nu, n_e))])
+    rest = sp.hstack([sp.csc_matrix((Nu * nu, n_e)), -sp.eye(Nu * nu) + sp.eye(Nu * nu, k=nu), sp.csc_matrix((Nu * nu, n_e))])
+    A = sp.vstack([A_dyn, A_x, A_u, first, rest], format="csc")
+    x_max = np.full(nx, OSQP_INFTY)
+    for i, v in enumerate(settings.y_max):
+        if math.isfinite(v):
+            x_max[np.flatnonzero(C[i])] = v
+    u_max = np.asarray(settings.u_max, float)
+    du_max = np.asarray(settings.du_rate, float) * settings.Ts
+    lbg = np.concatenate([np.zeros(n_e), np.tile(-x_max, Np + 1), np.tile(-u_max, Nu), np.tile(-du_max, Nu + 1)])
+    ubg = np.concatenate([np.zeros(n_e), np.tile(x_max, Np + 1), np.tile(u_max, Nu), np.tile(du_max, Nu + 1)])
+    n, m = P.shape[0], A.shape[0]
+    nd = nx + nu + ny * Np
+    # Per-step data d = [x_hat, u_prev, r_1 .. r_Np]: -x_0 = -x_hat, u_0 - u_prev within du_max,
+    # q(x_j) = -Qx x_ref_j (x_ref_j = C' r_j for a selection C), q(u_0) = -Q_du u_prev.
+    G = sp.lil_matrix((m, nd))
+    for i in range(nx):
+        G[i, i] = -1.0
+    du0 = n_e + n_e + Nu * nu
+    for i in range(nu):
+        G[du0 + i, nx + i] = 1.0
+    Gq = sp.lil_matrix((n, nd))
+    for j in range(1, Np + 1):
+        for o in range(ny):
+            for s_ in np.flatnonzero(C[o]):
+                Gq[j * nx + s_, nx + nu + (j - 1) * ny + o] = -settings.q_y[o] * C[o, s_]
+    for i in range(nu):
+        Gq[n_e + i, nx + i] = -settings.q_du
+    data = QPData(P=sp.triu(P, format="csc"), A=A, Gq=Gq.tocsr(), lbg=lbg, ubg=ubg, G=G.tocsr())
+    identity_n, identity_m = np.arange(n), np.arange(m)
+    structure = QPStructure(
+        N_p=Np, N_u=Nu, nx=nx, nu=nu, soft=(), n=n, m=m, matrices=None, G_bounds=data.G,
+        z_shift=identity_n, y_shift=identity_m, u_index=np.arange(n_e, n_e + nu), nd=nd,
+    )
+    return structure, data
+
+
 @lru_cache(maxsize=1)
 def _osqp_algebra() -> str:
     """OSQP's default linear-algebra backend, looked up once per process: ``osqp.OSQP()`` looks
@@ -419,7 +493,8 @@ class MPCController:
         import osqp
 
         self.settings = settings
-        self.structure, self.data = build_qp(settings, Ad, Bd, C)
+        builder = build_qp_pympc if settings.formulation == "pympc" else build_qp
+        self.structure, self.data = builder(settings, Ad, Bd, C)
         self._solver = osqp.OSQP(algebra=_osqp_algebra())
         q, l, u = self.data.vectors(np.zeros(self.structure.nd))
         self._solver.setup(

@@ -131,6 +131,10 @@ class Profile:
     """Input over the first sample: 'zero' or 'cold_start' (see :class:`calib.loop.ExperimentSettings`)."""
     accept_inaccurate: bool
     """Whether OSQP's 'solved inaccurate' counts as solved."""
+    noise_stream: str
+    """'calib' or 'authors' (their legacy random stream, :class:`calib.loop.ExperimentSettings`)."""
+    formulation: str
+    """The MPC's QP: 'calib' or 'pympc' (:attr:`calib.control.mpc.MPCSettings.formulation`)."""
     osqp: dict
     """OSQP settings over :class:`calib.control.mpc.OSQPOptions` (empty: calib's)."""
     c0: float | None = None
@@ -140,19 +144,19 @@ class Profile:
 
 AUTHORS_RHO_INTERVAL = 100
 """Adaptive-rho interval of the authors profile (placeholder, fitted below)."""
-AUTHORS_C0 = 330e-6
+AUTHORS_C0 = 360e-6
 """Per-step time of the authors' loop, s (placeholder, fitted below)."""
-AUTHORS_C_IT = 40e-9
+AUTHORS_C_IT = 25.6e-9
 """Time per OSQP iteration and calib QP variable in the authors' loop, s (placeholder)."""
 
 EXPERIMENT_PROFILES = {
     # REFERENCE.md as calib reads it: 0.1 N, exact discretisation, tolerances as named.
     "calib": Profile(disturbance_std=0.1, discretisation="zoh", decoding="calib", first_input="zero",
-                     accept_inaccurate=True, osqp={}),
+                     accept_inaccurate=True, noise_stream="calib", formulation="calib", osqp={}),
     # What the authors' code actually ran (../shared/authors-configs.md, bench/authors_fidelity.py).
     "authors": Profile(
         disturbance_std=1e-4, discretisation="euler", decoding="authors", first_input="cold_start",
-        accept_inaccurate=False,
+        accept_inaccurate=False, noise_stream="authors", formulation="pympc",
         # OSQP 0.6.7's defaults as pyMPC left them; 0.6.7 picked the adaptive-rho interval from
         # measured time, a fixed one keeps calib's runs reproducible.
         osqp={"alpha": 1.6, "check_termination": 25, "warm_start": "previous", "adaptive_rho_interval": AUTHORS_RHO_INTERVAL},
@@ -265,7 +269,8 @@ class CartPoleFamily(BaseFamily):
         # disturbance_std=1e-4 to reproduce their numbers.
         self.settings = ExperimentSettings(T_exp=float(T_exp), timing=timing, clock=clock,
                                            disturbance_std=self.options["disturbance_std"],
-                                           first_input=prof.first_input if first_input is None else first_input)
+                                           first_input=prof.first_input if first_input is None else first_input,
+                                           noise_stream=prof.noise_stream)
         self.theta_space = theta_space()
         self.x_space = x_space()
         self.nominal = THETA_O.copy() if nominal_theta is None else self.theta_space.check(np.asarray(nominal_theta, float), "nominal_theta")
@@ -346,7 +351,7 @@ class CartPoleFamily(BaseFamily):
         C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
         mpc = MPCSettings(
             N_p=dec.N_p, N_u=dec.N_u, Ts=dec.Ts, q_y=dec.q_y, q_du=dec.q_du, eps_abs=dec.eps_abs, eps_rel=dec.eps_rel,
-            osqp=self.osqp, accept_inaccurate=self.accept_inaccurate,
+            osqp=self.osqp, accept_inaccurate=self.accept_inaccurate, formulation=self.profile.formulation,
         )
         x0_hat = np.array(X0_PLANT) if self.options["observer_start"] == "true" else None
         return ControllerDesign(Ad=Ad, Bd=Bd, C=C, mpc=mpc, W_w=dec.W_w, W_v=dec.W_v, x0_hat=x0_hat)
