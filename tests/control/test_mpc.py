@@ -248,3 +248,28 @@ def test_vectors_with_a_scaled_bound_map(cartpole_linear):
     d = np.random.default_rng(4).standard_normal(data.Gq.shape[1])
     for got, want in zip(scaled.vectors(d), _sparse_vectors(scaled, d)):
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("N_p,N_u", [(6, 6), (10, 4)])
+def test_pympc_formulation_has_the_same_optimum(cartpole_linear, N_p, N_u):
+    # pyMPC's QP (slacks on every state, x_0 in the cost, per-state bounds) solved exactly gives
+    # the same first input as calib's, where their extra bound |u_{Nu-1}| <= du_max is inactive.
+    from calib.control.mpc import build_qp_pympc
+
+    A, B, C = cartpole_linear
+    Ts = 0.02
+    Ad, Bd = zoh(A, B, Ts)
+    s = MPCSettings(N_p=N_p, N_u=N_u, Ts=Ts, q_y=(1.0, 0.5), q_du=0.1)
+    x_hat = np.array([0.95, 0.2, 0.02, 0.05])
+    u_prev = np.array([0.5])
+    ref = np.vstack([np.linspace(0.8, 1.2, N_p), np.zeros(N_p)])
+    d = np.concatenate([x_hat, u_prev, ref.ravel(order="F")])
+    solutions = []
+    for builder in (build_qp, build_qp_pympc):
+        structure, data = builder(s, Ad, Bd, C)
+        z, _ = _exact_solution(data, d)
+        solutions.append(z[structure.u_index[0] : structure.u_index[0] + N_u])
+    U_calib, U_pympc = solutions
+    assert abs(U_pympc[-1]) < 100 * Ts - 1e-3  # their extra bound is not active here
+    np.testing.assert_allclose(U_pympc, U_calib, atol=1e-6)
+    assert np.max(np.abs(U_calib)) > 0.1  # and the inputs are not trivially zero

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import math
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,3 +101,95 @@ def test_bad_options_are_one_clear_error():
     fam = CartPoleFamily(**FAST)
     with pytest.raises(ConfigError, match="theta has shape"):
         fam.evaluate(GOOD_X, np.array([1.5, 0.6, 0.3]))
+
+
+# --- profile=authors: what the authors' code ran (tests/data/authors_configs.json) ---------------
+
+AUTHORS = json.loads((Path(__file__).resolve().parents[1] / "data" / "authors_configs.json").read_text())
+AUTHORS_BY_ID = {c["id"]: c for c in AUTHORS["configs"]}
+
+
+def test_authors_decoding_floors_ts_twice_and_swaps_the_tolerances():
+    x = np.array(AUTHORS_BY_ID["rand_00"]["x"])
+    assert decode_x(x).Ts == 0.030 and decode_x(x, authors=True).Ts == 0.029  # 30.18 ms
+    assert decode_x(np.array(AUTHORS_BY_ID["rand_03"]["x"]), authors=True).Ts == 0.022  # 23.5 ms
+    assert decode_x(GOOD_X, authors=True).Ts == 0.020
+    d, a = decode_x(AUTHORS_WARM_START), decode_x(AUTHORS_WARM_START, authors=True)
+    assert (a.eps_abs, a.eps_rel) == (d.eps_rel, d.eps_abs) == pytest.approx((1e-1, 1e-7))
+
+
+def test_profile_sets_its_parts_and_keeps_the_default_spec():
+    default = CartPoleFamily(**FAST)
+    assert default.spec["options"] == {"T_exp": 1.0, "timing": "model", "kappa": 1.0, "c0": 5e-5, "c_it": 3e-8,
+                                       "mpc_model": "true", "reference": "calibration", "observer_start": "true",
+                                       "clock": "wall", "disturbance_std": 0.1}
+    fam = CartPoleFamily(profile="authors", T_exp=1.0)
+    assert fam.options["disturbance_std"] == 1e-4 and fam.discretisation == "euler"
+    assert fam.settings.first_input == "cold_start" and fam.settings.noise_stream == "authors"
+    assert fam.osqp.warm_start == "previous" and fam.osqp.check_termination == 25
+    assert fam.timing.source == "profile authors"
+    design = fam.design(GOOD_X, THETA_O)
+    assert design.mpc.formulation == "pympc" and not design.mpc.accept_inaccurate
+    # Forward Euler: Ad = I + A Ts, Bd = B Ts, so no Ts^2 / 2 input term on the position.
+    assert design.Ad[0, 1] == 0.020 and design.Bd[0, 0] == 0.0 and design.Bd[1, 0] == pytest.approx(0.020 / 1.5)
+    # Overrides win over the profile, and the spec rebuilds the same family.
+    mixed = CartPoleFamily(profile="authors", disturbance_std=0.1, discretisation="zoh", T_exp=1.0)
+    assert mixed.options["disturbance_std"] == 0.1 and mixed.discretisation == "zoh"
+    again = resolve_family(mixed.spec)
+    assert again.spec == mixed.spec and again.discretisation == "zoh" and again.settings.noise_stream == "authors"
+    with pytest.raises(ConfigError, match="profile"):
+        CartPoleFamily(profile="paper")
+    with pytest.raises(ConfigError, match="discretisation"):
+        CartPoleFamily(discretisation="tustin")
+
+
+def test_untimed_cold_start_is_not_capped_at_the_deadline():
+    # A timing model whose deadline allows 61 iterations: the good configuration's cold start
+    # needs about 115, its warm steps 15-45. Capped at 61, the cold start ended unsolved and the
+    # first timed step, without a warm start, stopped the experiment at t = 0.
+    fam = CartPoleFamily(T_exp=0.5, c0=0.0, c_it=40e-3 / (60 * 364))
+    design = fam.design(GOOD_X, THETA_O)
+    from calib.control.mpc import MPCController
+
+    cold = MPCController(design.mpc, design.Ad, design.Bd, design.C).step(design.x0_hat, np.zeros(1), np.zeros((60, 2)))
+    res = fam.experiment(GOOD_X, THETA_O, 0)
+    assert res.info["max_iter"] == 61 and cold.iterations > res.info["max_iter"]
+    assert res.cost["stop_reason"] == "" and res.iterations.max() < 61
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ["rand_00", "rand_09", "rand_10", "rand_12", "good_Np60_Ts20", "warm"])
+def test_authors_profile_reproduces_their_outcome(config):
+    """Full 40 s experiments: their stop (reason and time) or, where none, their J within 0.3.
+
+    One configuration per cause found (bench/authors_fidelity.py runs all 22): rand_00 kept its
+    cart only with pyMPC's QP; rand_09 loses the pole at 0.69 s in both; rand_10's QP ends
+    'solved inaccurate' at 17.29 s in theirs (with their noise stream and inaccurate = failure);
+    the rest run to the end.
+    """
+    ref = AUTHORS_BY_ID[config]
+    fam = CartPoleFamily(profile="authors")
+    res = fam.experiment(np.array(ref["x"]), np.array(AUTHORS["theta"]), AUTHORS["seed"])
+    c = res.cost
+    if ref["stop"] is None:
+        assert c["stop_reason"] == "", c["stop_detail"]
+        # Their J leaves out J_calc (it came from their wall clock).
+        assert abs(math.log(c["J_perf"]) - ref["J"]) <= 0.3
+    else:
+        assert c["stop_reason"] == ref["stop"]
+        assert abs(c["stop_time"] - ref["stop_time"]) <= 0.1
+
+
+def test_authors_noise_stream_is_their_draw_order():
+    # Their code: np.random.seed(seed); randn(40 s / 1 ms + 3999) for the disturbance, then at each
+    # sample one randn() for p and one for psi (pendulum_MPC_sim.py).
+    from calib.loop import ExperimentSettings, Noise
+
+    settings = ExperimentSettings(T_exp=40.0, noise_stream="authors")
+    noise = Noise(3, 50, 0.02, settings)
+    np.random.seed(3)
+    np.random.randn(39999 + 3999)
+    expected = [[0.02 * np.random.randn(), 0.01 * np.random.randn()] for _ in range(50)]
+    np.testing.assert_array_equal(noise.v, expected)
+    with pytest.raises(ConfigError, match="noise_stream"):
+        ExperimentSettings(noise_stream="numpy")
