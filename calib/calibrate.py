@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 
 from calib.errors import ConfigError
-from calib.history import best_row, drive
+from calib.history import best_row, drive, frame
+from calib.optim.base import AskTellOptimizer
 from calib.manifest import write_json, write_manifest
 from calib.problems.base import Family
 from calib.space import Space
@@ -104,8 +105,14 @@ def _medoids(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
     return np.asarray(out)
 
 
-class MetaGLIS:
-    """Ask/tell GLIS in the latent space of ``embedding``, returning decoded points x."""
+class MetaGLIS(AskTellOptimizer):
+    """Ask/tell GLIS in the latent space of ``embedding``, returning decoded points x.
+
+    Its history is over x (the points the plant ran), each row with the latent point ``z.*``
+    behind it; the inner GLIS keeps its own history over z.
+    """
+
+    name = "meta-glis"
 
     def __init__(self, embedding: Any, settings: MetaGLISSettings = MetaGLISSettings(), z0: np.ndarray | None = None,
                  **glis_options: Any):
@@ -113,6 +120,8 @@ class MetaGLIS:
         the initial design to ``settings.n_initial`` points with its Latin hypercube."""
         from calib.optim import make_optimizer
 
+        space = embedding.x_space
+        super().__init__(space.lower, space.upper, seed=settings.seed)
         self.embedding = embedding
         self.settings = settings
         nz = int(embedding.latent_dim)
@@ -130,18 +139,22 @@ class MetaGLIS:
             **glis_options,
         )
         self._pending: deque[np.ndarray] = deque()
-        self.last_z: np.ndarray | None = None
+
+    def set_failure_value(self, value: float) -> None:
+        super().set_failure_value(value)
+        self._glis.set_failure_value(value)
 
     def ask(self) -> np.ndarray:
         z = np.asarray(self._glis.ask(), dtype=float)
         self._pending.append(z)
-        self.last_z = z
         return np.asarray(self.embedding.decode(z[None, :]), dtype=float)[0]
 
-    def tell(self, x: np.ndarray, value: float) -> None:
+    def tell(self, x: np.ndarray, value: Any) -> None:
         if not self._pending:
             raise ConfigError("tell() called without a matching ask()")
-        self._glis.tell(self._pending.popleft(), value)
+        z = self._pending.popleft()
+        self.history.add(x, value, columns={f"z.{i}": float(v) for i, v in enumerate(z)})
+        self._glis.tell(z, value)
 
 
 @dataclass(frozen=True)
@@ -217,8 +230,8 @@ def calibrate(
     if stored is None:
         stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
     z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
-    opt = MetaGLIS(embedding, settings, z0=z0)
-    history = drive(opt, family, theta, settings.budget, seed=experiment_seed, method=method, latent=opt)
+    result = drive(MetaGLIS(embedding, settings, z0=z0), family, theta, settings.budget, seed=experiment_seed)
+    history = frame(result, family.x_space.names, method)
     best = best_row(history)
     zcols = [c for c in history.columns if c.startswith("z.")]
     return CalibrationResult(

@@ -45,3 +45,23 @@ class BoundError(CalibError, ValueError):
 
 class ToolchainError(CalibError, RuntimeError):
     """Building an FMU from Modelica source failed (parser, code generation or compiler)."""
+
+
+class ExperimentTimeout(SimulationError):
+    """One experiment ran longer than its time limit. Transient: the driver retries it a bounded
+    number of times before recording it as a failed experiment with reason ``timeout``."""
+
+    reason = "timeout"
+
+
+class WorkerDied(CalibError, RuntimeError):
+    """The process running an experiment died (killed, out of memory, segfault). Transient."""
+
+    reason = "worker died"
+
+
+TRANSIENT = (ExperimentTimeout, WorkerDied)
+"""Errors the evaluation driver retries before recording a failed experiment."""
+
+CONFIGURATION = (ConfigError, FMUError)
+"""Errors that mean the family cannot run at all: the command stops before spending its budget."""

@@ -1,64 +1,64 @@
-"""Run an ask/tell optimiser against one plant of a family and record every evaluation.
+"""Run an optimiser against one plant of a family, and the table of every experiment it ran.
 
-The optimiser only ever sees a value; the :class:`Evaluation` (ok, reason, info) of each
-experiment is kept here, so failures are stored with their reason instead of being lost.
+Every command (sweep, transfer, calibrate, validate, benchmark, demo) evaluates f(x; theta)
+through :func:`drive`, which hands the family to the one evaluation driver
+:func:`calib.optim.base.run`: one failure policy, failures stored with their reason and
+penalised value, best-so-far over successes only.
 """
 
 from __future__ import annotations
 
-import time
-from typing import Any, Protocol
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
 
-from calib.problems.base import Evaluation, Family
-
-
-class AskTell(Protocol):
-    def ask(self) -> np.ndarray: ...
-
-    def tell(self, x: np.ndarray, value: float) -> None: ...
+from calib.optim.base import OptimResult, Optimizer, run
+from calib.problems.base import Family
 
 
 def drive(
-    optimizer: AskTell,
+    optimizer: Optimizer,
     family: Family,
     theta: np.ndarray,
     budget: int,
     *,
     seed: int = 0,
-    method: str = "",
-    latent: Any = None,
-) -> pd.DataFrame:
-    """Ask, evaluate f(x; theta) with experiment seed ``seed``, tell; ``budget`` times.
+    progress: Callable[[int], None] | None = None,
+) -> OptimResult:
+    """Minimise f(x; theta) with ``optimizer`` for ``budget`` experiments of seed ``seed``.
 
-    ``latent``, if given, is an object whose ``last_z`` holds the latent point behind the last
-    asked x (Meta-GLIS); it is stored as ``z.<i>`` columns.
+    A vectorised family's formula evaluates whole populations at once (for optimisers that
+    propose them); a closed-loop family runs one experiment per point.
     """
-    names = family.x_space.names
-    rows: list[dict[str, Any]] = []
-    best = np.inf
-    for k in range(int(budget)):
-        x = np.asarray(optimizer.ask(), dtype=float)
-        x = family.x_space.clip(x)
-        t0 = time.perf_counter()
-        ev: Evaluation = family.evaluate(x, theta, seed)
-        seconds = time.perf_counter() - t0
-        optimizer.tell(x, ev.value)
-        best = min(best, ev.value)
-        row: dict[str, Any] = {"eval": k, "method": method}
-        if latent is not None and getattr(latent, "last_z", None) is not None:
-            row.update({f"z.{i}": float(v) for i, v in enumerate(latent.last_z)})
-        row.update({f"x.{n}": float(v) for n, v in zip(names, x)})
-        row.update(
-            {"f": float(ev.value), "ok": bool(ev.ok), "reason": ev.reason, "best_so_far": float(best), "seconds": seconds}
-        )
-        row.update({f"info.{k2}": v for k2, v in ev.info.items() if np.isscalar(v)})
-        rows.append(row)
-    return pd.DataFrame(rows)
+    theta = np.asarray(theta, dtype=float)
+    space = family.x_space
+    batch = (lambda X: family.values(space.clip(X), theta)) if family.vectorised else None
+    return run(optimizer, lambda x: family.evaluate(space.clip(x), theta, seed), budget, batch=batch,
+               failure_value=family.failure_value, progress=progress)
+
+
+def frame(result: OptimResult, x_names: Sequence[str], method: str = "") -> pd.DataFrame:
+    """One row per experiment: ``eval``, ``method``, ``z.*`` (latent searches), ``x.*``, ``f`` (the
+    penalised value the optimiser was told), ``ok``, ``reason``, ``best_so_far`` (successes only),
+    ``seconds``, ``attempts`` and the family's scalar ``info.*``."""
+    n = len(result.F)
+    data: dict[str, Any] = {"eval": np.arange(n), "method": method}
+    extra_keys = sorted({k for row in result.extra.values() for k in row})
+    for key in (k for k in extra_keys if k.startswith("z.")):
+        data[key] = [result.extra.get(i, {}).get(key, np.nan) for i in range(n)]
+    for j, name in enumerate(x_names):
+        data[f"x.{name}"] = result.X[:, j] if n else np.zeros(0)
+    data.update(f=result.F, ok=result.ok, reason=result.reasons, best_so_far=result.best_so_far,
+                seconds=result.eval_seconds,
+                attempts=[result.extra.get(i, {}).get("attempts", 1) for i in range(n)])
+    for key in (k for k in extra_keys if k.startswith("info.")):
+        data[key] = [result.extra.get(i, {}).get(key) for i in range(n)]
+    return pd.DataFrame(data)
 
 
 def best_row(history: pd.DataFrame) -> pd.Series:
-    """The evaluation with the lowest value (ties: the earliest)."""
-    return history.loc[history["f"].idxmin()]
+    """The successful experiment with the lowest value (ties: the earliest); the lowest of all if
+    none succeeded."""
+    ok = history[history["ok"].astype(bool)]
+    return (ok if len(ok) else history).sort_values("f", kind="stable").iloc[0]

@@ -25,10 +25,10 @@ import pandas as pd
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
 from calib.dataset.executors import Crash, run_tasks
 from calib.errors import BoundError, ConfigError, DataError
-from calib.history import drive
+from calib.history import drive, frame as history_frame
 from calib.manifest import read_manifest, write_json, write_manifest
 from calib.problems import cached_family
-from calib.problems.base import Family
+from calib.problems.base import BaseFamily, Family
 from calib.space import Space, fingerprint
 from calib.stored import StoredOptima, load_stored
 
@@ -94,6 +94,7 @@ class ValidationSettings:
             raise ConfigError(f"initial must be one of {list(INITIAL_DESIGNS)}, got {self.initial!r}")
         if self.transform not in ("none", "log"):
             raise ConfigError(f"transform must be 'none' or 'log', got {self.transform!r}")
+        extra_searches(self.extra_models)
         for name in ("budget", "glis_budget", "reference_budget"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -162,15 +163,8 @@ def _cmaes(ctx: Context):
     return make_optimizer("cmaes", sp.lower, sp.upper, seed=ctx.seed, x0=ctx.stored.mean())
 
 
-def _reference(ctx: Context):
-    from calib.optim import make_optimizer
-
-    sp = ctx.family.x_space
-    return make_optimizer(ctx.settings.reference, sp.lower, sp.upper, seed=ctx.seed)
-
-
 def _glis_warm(ctx: Context):
-    warm = getattr(ctx.family, "warm_start", None)
+    warm = ctx.family.warm_start
     if warm is None:
         raise ConfigError(f"problem {ctx.family.name!r} has no warm_start point for glis-warm")
     return _glis_x(ctx, x0=np.asarray(warm, dtype=float))
@@ -201,7 +195,7 @@ def plant_seed(seed: int, plant: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(plant,)).generate_state(1)[0])
 
 
-class LatentFamily:
+class LatentFamily(BaseFamily):
     """The family seen through a decoder: x_space is [0, 1]^n_z and f(z) = f(D(z); theta).
 
     Lets any optimiser of x (including vectorised differential evolution) search a latent space.
@@ -210,10 +204,14 @@ class LatentFamily:
     def __init__(self, family: Family, embedding: Any):
         self.family, self.embedding = family, embedding
         nz = int(embedding.latent_dim)
+        self.name = f"{family.name} in z"
         self.x_space = Space.box([f"z{i}" for i in range(nz)], np.zeros(nz), np.ones(nz))
-        self.failure_value = getattr(family, "failure_value", float("inf"))
-        if callable(getattr(family, "values", None)):
-            self.values = lambda Z, theta: family.values(embedding.decode(np.atleast_2d(Z)), theta)
+        self.theta_space = family.theta_space
+        self.failure_value = family.failure_value
+        self.vectorised = family.vectorised
+
+    def values(self, Z: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        return self.family.values(self.embedding.decode(np.atleast_2d(Z)), theta)
 
     def evaluate(self, z: np.ndarray, theta: np.ndarray, seed: int = 0):
         return self.family.evaluate(self.embedding.decode(np.asarray(z, dtype=float)[None, :])[0], theta, seed)
@@ -233,9 +231,10 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
     ctx = Context(family, theta, settings, seed, _load_embedding(task["model_dir"]), stored)
     if settings.reference == "glis":
         # GLIS in x as the reference gets the same settings as the "glis" method would.
-        frames = [_run_ask_tell(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis")]
+        frames = [_run(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis")]
     else:
-        frames = [_run_driven(settings.reference, family, theta, settings.reference_budget, seed, settings.reference)]
+        frames = [_run(_optimizer(settings.reference, family.x_space, seed), family, theta, settings.reference_budget,
+                       seed, settings.reference)]
     for name in settings.methods:
         builder, which = METHODS[name]
         budget = 1 if which == "one" else getattr(settings, which)
@@ -243,33 +242,51 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
             raise DataError(f"method {name!r} needs the training dataset, which the model does not name")
         if name == "stored":
             budget = min(budget, len(stored))
-        frames.append(_run_ask_tell(builder(ctx), family, theta, budget, seed, name))
-    for entry in settings.extra_models:
-        how, _, path = entry.rpartition("=")
-        how = how or LATENT_PREFIX
+        frames.append(_run(builder(ctx), family, theta, budget, seed, name))
+    for how, path, label in extra_searches(settings.extra_models):
         emb = _load_embedding(path)
-        label = f"{how}[{emb.kind}]"
         if how == LATENT_PREFIX:
-            frames.append(_run_ask_tell(_meta_glis(ctx, emb), family, theta, settings.budget, seed, label))
-        elif how in ("floor", "nelder-mead", "de", "cmaes", "random"):
-            budget = settings.floor_budget if how == "floor" else settings.budget
-            frame = _run_driven("de" if how == "floor" else how, LatentFamily(family, emb), theta, budget, seed, label)
-            Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
-            X = emb.decode(Z)
-            frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
-            for j, z in enumerate(Z.T):
-                frame[f"z.{j}"] = z
-            for j, n in enumerate(family.x_space.names):
-                frame[f"x.{n}"] = X[:, j]
-            frames.append(frame)
-        else:
-            raise ConfigError(f"unknown latent search {how!r} in extra model {entry!r}")
+            frames.append(_run(_meta_glis(ctx, emb), family, theta, settings.budget, seed, label))
+            continue
+        budget = settings.floor_budget if how == "floor" else settings.budget
+        latent = LatentFamily(family, emb)
+        frame = _run(_optimizer("de" if how == "floor" else how, latent.x_space, seed), latent, theta, budget, seed,
+                     label)
+        Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
+        X = emb.decode(Z)
+        frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
+        for j, z in enumerate(Z.T):
+            frame[f"z.{j}"] = z
+        for j, n in enumerate(family.x_space.names):
+            frame[f"x.{n}"] = X[:, j]
+        frames.append(frame)
     for frame in frames:
         frame.insert(0, "plant", int(task["plant"]))
     history = pd.concat(frames, ignore_index=True)
-    if callable(getattr(family, "experiment", None)):
+    if family.closed_loop:
         history.attrs["trajectories"] = best_trajectories(family, theta, seed, history, int(task["plant"]))
     return history
+
+
+LATENT_SEARCHES = ("meta-glis", "floor", "nelder-mead", "de", "cmaes", "random")
+"""How an extra model's latent space is searched (``how=MODEL_DIR``; ``floor``: DE with a large budget)."""
+
+
+def extra_searches(entries: tuple[str, ...]) -> list[tuple[str, str, str]]:
+    """(how, model directory, method label) of each extra model entry ``[how=]DIR``. A label names
+    the model by its directory, so two models of one kind never share a label (nor a history)."""
+    out = []
+    for entry in entries:
+        how, _, path = entry.rpartition("=")
+        how = how or LATENT_PREFIX
+        if how not in LATENT_SEARCHES:
+            raise ConfigError(f"unknown latent search {how!r} in extra model {entry!r}; use one of {LATENT_SEARCHES}")
+        out.append((how, path, f"{how}[{Path(path).name}]"))
+    labels = [label for _, _, label in out]
+    dupes = sorted({label for label in labels if labels.count(label) > 1})
+    if dupes:
+        raise ConfigError(f"extra models {dupes} would share a label: give the model directories distinct names")
+    return out
 
 
 TRAJECTORY_POINTS = 800
@@ -284,10 +301,11 @@ def best_trajectories(family: Any, theta: np.ndarray, seed: int, history: pd.Dat
         ok = h[h["ok"]]
         best = (ok if len(ok) else h).sort_values("f", kind="stable").iloc[0]
         res = family.experiment(best[names].to_numpy(float), theta, seed)
-        cols = res.columns()
+        cols = res.columns(family.output_names, family.input_names)
         n = len(cols["t"])
         keep = np.unique(np.linspace(0, n - 1, min(n, TRAJECTORY_POINTS)).round().astype(int)) if n else np.arange(0)
-        frame = pd.DataFrame({k: np.asarray(cols[k])[keep] for k in ("t", "p", "p_ref", "psi", "u") if k in cols})
+        signals = ["t", *family.output_names, *(f"{y}_ref" for y in family.output_names), *family.input_names]
+        frame = pd.DataFrame({k: np.asarray(cols[k])[keep] for k in signals})
         frame.insert(0, "method", method)
         frame.insert(0, "plant", plant)
         frame["ok"] = not res.cost.get("stop_reason")
@@ -296,31 +314,18 @@ def best_trajectories(family: Any, theta: np.ndarray, seed: int, history: pd.Dat
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def _run_ask_tell(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, name: str) -> pd.DataFrame:
+def _optimizer(name: str, space: Space, seed: int):
+    from calib.optim import make_optimizer
+
+    return make_optimizer(name, space.lower, space.upper, seed=seed)
+
+
+def _run(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, label: str) -> pd.DataFrame:
+    """One method on one plant through the evaluation driver, as history rows."""
     t0 = time.perf_counter()
-    frame = drive(opt, family, theta, budget, seed=seed, method=name, latent=opt if hasattr(opt, "last_z") else None)
+    frame = history_frame(drive(opt, family, theta, budget, seed=seed), family.x_space.names, label)
     frame["method_seconds"] = time.perf_counter() - t0
-    return frame
-
-
-def _run_driven(name: str, family: Any, theta: np.ndarray, budget: int, seed: int, label: str) -> pd.DataFrame:
-    """Run any optimiser of the sweep machinery (vectorised where the family allows) and record it."""
-    from calib.dataset.task import EvaluationLog, optimise
-
-    t0 = time.perf_counter()
-    log = EvaluationLog(family, theta, budget, seed)
-    optimise(name, log, family.x_space.lower, family.x_space.upper, seed, {})
-    n = log.n
-    frame = pd.DataFrame(log.X[:n], columns=[f"x.{v}" for v in family.x_space.names])
-    frame.insert(0, "method", label)
-    frame.insert(0, "eval", np.arange(n))
-    frame["f"] = log.f[:n]
-    frame["ok"] = log.ok[:n]
-    frame["reason"] = [log.reasons.get(i, "") for i in range(n)]
-    frame["best_so_far"] = np.minimum.accumulate(np.where(log.ok[:n], log.f[:n], np.inf))
-    frame["seconds"] = np.nan
-    frame["method_seconds"] = time.perf_counter() - t0
-    if n > KEEP_ALL_ROWS:
+    if len(frame) > KEEP_ALL_ROWS:
         # A reference run of 200,000 experiments would store 30 MB per plant: keep the experiments
         # that improved the best value, the failures and the last one.
         improved = np.r_[True, np.diff(frame["best_so_far"].to_numpy()) < 0]
@@ -335,10 +340,6 @@ KEEP_ALL_ROWS = 5000
 
 
 # --- the whole validation ---------------------------------------------------------------------
-def _theta_names(family: Family) -> list[str]:
-    return family.theta_space.names
-
-
 def validate(
     model_dir: str | Path,
     out_dir: str | Path,
@@ -416,7 +417,7 @@ def validate(
         "validation",
         settings=settings.to_dict(),
         seeds={"plants": settings.seed},
-        problem=family.describe() if hasattr(family, "describe") else {"spec": spec},
+        problem=family.describe(),
         inputs={"model_dir": str(model_dir), "dataset_dir": None if dataset_dir is None else str(dataset_dir),
                 "model_sha256": model_sha},
         extra={"fingerprint": key, "reference": settings.reference},

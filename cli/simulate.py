@@ -56,7 +56,7 @@ def simulate(
     fmt: Annotated[str, typer.Option("--format", help="Trajectory file format: csv or parquet.")] = "csv",
 ) -> None:
     """Run one closed-loop experiment and write trajectories, the cost breakdown and an HTML plot."""
-    from calib.loop import run_simulation
+    from calib.simulate import run_simulation
     from calib.problems import parse_options
 
     x = _from_file(x_file, "x")

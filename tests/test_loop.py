@@ -39,7 +39,7 @@ def _design(family, x=GOOD_X, theta=THETA_O, **mpc_changes):
 
 def test_golden_closed_loop(family):
     res = family.experiment(GOOD_X, THETA_O, seed=0)
-    table = pd.DataFrame({k: v for k, v in res.columns().items() if k in ("t", "p", "psi", "u", "osqp_iterations")})
+    table = pd.DataFrame({k: v for k, v in res.columns(("p", "psi"), ("u",)).items() if k in ("t", "p", "psi", "u", "osqp_iterations")})
     if os.environ.get("CALIB_REGEN_GOLDEN") == "1":  # regenerate: CALIB_REGEN_GOLDEN=1 pytest tests/test_loop.py
         table.to_csv(GOLDEN, index=False, float_format="%.17g")
     golden = pd.read_csv(GOLDEN)

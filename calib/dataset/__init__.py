@@ -9,7 +9,8 @@ from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan, plant_seed, pla
 from calib.dataset.read import load_dataset, dataset_info
 from calib.dataset.select import distinct_best
 from calib.dataset.sweep import SweepProgress, SweepSettings, SweepSummary, run_sweep, sweep_section
-from calib.dataset.task import OPTIMIZERS, PlantTask, run_plant
+from calib.dataset.task import PlantTask, run_plant
+from calib.optim.registry import OPTIMIZERS
 
 __all__ = [
     "OPTIMIZERS",

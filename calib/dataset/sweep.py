@@ -15,7 +15,8 @@ from typing import Any, Callable, Mapping
 from calib.dataset.executors import Crash, make_executor
 from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan
 from calib.dataset.store import RunStore
-from calib.dataset.task import OPTIMIZERS, PlantResult, PlantTask, failed_plant_rows
+from calib.dataset.task import PlantResult, PlantTask, failed_plant_rows
+from calib.optim.registry import OPTIMIZERS
 from calib.errors import ConfigError
 
 
@@ -42,8 +43,9 @@ class SweepSettings:
     """Extra settings for the optimiser (e.g. DE ``popsize``)."""
 
     def __post_init__(self) -> None:
-        if self.optimizer is not None and self.optimizer not in OPTIMIZERS:
-            raise ConfigError(f"unknown optimizer {self.optimizer!r}; use one of {', '.join(OPTIMIZERS)}")
+        if self.optimizer is not None and (self.optimizer not in OPTIMIZERS or self.optimizer == "stored"):
+            raise ConfigError(f"unknown optimizer {self.optimizer!r}; use one of "
+                              f"{', '.join(o for o in OPTIMIZERS if o != 'stored')}")
         if self.keep < 1:
             raise ConfigError(f"keep must be >= 1, got {self.keep}")
         if self.budget is not None and self.budget < 1:
@@ -59,7 +61,7 @@ class SweepSettings:
         """The same settings with the defaults that depend on the family filled in."""
         optimizer = self.optimizer
         if optimizer is None:
-            optimizer = "de" if callable(getattr(family, "values", None)) else "glis"
+            optimizer = "de" if family.vectorised else "glis"
         budget = self.budget
         if budget is None:
             budget = 10 * family.x_space.dim * self.keep if optimizer == "de" else self.keep
@@ -126,21 +128,6 @@ class SweepSummary:
         return self.evaluations / self.seconds if self.seconds > 0 else 0.0
 
 
-def _family_description(family: Any) -> dict[str, Any]:
-    if hasattr(family, "describe"):
-        out = dict(family.describe())
-    else:
-        out = {"name": getattr(family, "name", "?"), "spec": family.spec,
-               "theta_space": family.theta_space.to_dicts(), "x_space": family.x_space.to_dicts()}
-    fmu = getattr(family, "fmu_path", None)
-    if fmu is not None and Path(fmu).is_file() and "fmu_sha256" not in out:
-        # A rebuilt FMU is a different problem: resuming must not mix its results with the old.
-        import hashlib
-
-        out["fmu_sha256"] = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
-    return out
-
-
 def run_sweep(
     problem: str | Mapping[str, Any] | Any,
     out: str | Path,
@@ -171,24 +158,24 @@ def run_sweep(
     calling this must guard its top level with ``if __name__ == "__main__":``, as any
     multiprocessing or Dask program must.
     """
-    from calib.problems import resolve_family
+    from calib.problems import BaseFamily, DeclaredFamily, resolve_family
 
     if plan not in PLAN_KINDS:
         raise ConfigError(f"unknown plan {plan!r}; use one of {', '.join(PLAN_KINDS)}")
-    if hasattr(problem, "x_space") and hasattr(problem, "spec"):
+    if isinstance(problem, (str, Path, Mapping)):
+        family = resolve_family(str(problem) if isinstance(problem, Path) else problem, problem_options)
+    else:
         # A family object: workers rebuild it from its spec, so that spec must resolve there.
         if problem_options:
             raise ConfigError("problem options go with a problem name or spec, not with a family object")
-        family = problem
-    else:
-        family = resolve_family(problem, problem_options)
+        family = problem if isinstance(problem, BaseFamily) else DeclaredFamily(problem)
     settings = settings.resolved(family)
     executor = make_executor(workers=workers, scheduler=scheduler, dask_workers=dask_workers, retries=settings.retries)
     sweep_plan: SweepPlan = make_plan(family, plan, n, seed, table=plan_file, levels=levels)
     store = RunStore(out)
     try:
         resumed = store.open(
-            problem=_family_description(family),
+            problem=family.describe(),
             settings={**asdict(settings), "optimizer_settings": settings.optimizer_settings()},
             plan=sweep_plan,
             seeds={"sweep": int(seed), "plants": "numpy SeedSequence(sweep, spawn_key=(instance,)), 2 words: optimiser, evaluations"},

@@ -18,14 +18,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from collections import Counter
+
 from calib.dataset.plan import plant_seeds
 from calib.dataset.select import distinct_best, distinct_in_order
-from calib.errors import CalibError, ConfigError
-from calib.optim.base import BudgetExhausted
-from calib.problems.base import Evaluation
-
-OPTIMIZERS = ("de", "glis", "cmaes", "random")
-"""Optimisers a sweep can run per plant."""
+from calib.errors import CONFIGURATION
+from calib.history import drive
+from calib.optim.base import OptimResult
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class PlantTask:
     family: Mapping[str, Any]
     """Family spec (``Family.spec``), rebuilt once per worker process."""
     optimizer: str
-    """Optimiser over x: de, glis, cmaes or random."""
+    """Optimiser over x (a name of :data:`calib.optim.OPTIMIZERS`)."""
     budget: int
     """Number of evaluations (experiments) of f(x; theta)."""
     keep: int
@@ -74,183 +73,92 @@ class PlantResult:
     """CPU time the worker spent on the plant (wall time minus waiting for a core)."""
 
 
-class EvaluationLog:
-    """Records every evaluation of one plant: x, value, ok, reason, info."""
-
-    def __init__(self, family: Any, theta: np.ndarray, budget: int, seed: int, progress_file: str = ""):
-        self.progress_file = progress_file
-        self._beat = 0.0
-        self.family = family
-        self.theta = theta
-        self.budget = budget
-        self.seed = seed
-        self.X = np.empty((budget, family.x_space.dim))
-        self.f = np.empty(budget)
-        self.ok = np.ones(budget, dtype=bool)
-        self.reasons: dict[int, str] = {}
-        self.infos: dict[int, Mapping[str, Any]] = {}
-        self.n = 0
-        self._vectorised = callable(getattr(family, "values", None))
-        fv = float(getattr(family, "failure_value", math.inf))
-        self._failure_value = fv if math.isfinite(fv) else None
-
-    def penalty(self) -> float:
-        """Value told for a failure without a finite value of its own."""
-        if self._failure_value is not None:
-            return self._failure_value
-        # A family without a finite failure value: a large multiple of the worst value seen.
-        seen = self.f[: self.n][self.ok[: self.n]]
-        return float(10 * max(1.0, np.max(np.abs(seen)))) if len(seen) else 1e12
-
-    def evaluate(self, X: np.ndarray) -> np.ndarray:
-        """Evaluate rows of X (up to the remaining budget); raise BudgetExhausted after the last."""
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        remaining = self.budget - self.n
-        if remaining <= 0:
-            raise BudgetExhausted
-        truncated = len(X) > remaining
-        X = X[:remaining]
-        start, stop = self.n, self.n + len(X)
-        self.X[start:stop] = X
-        if self._vectorised:
-            values = np.asarray(self.family.values(X, self.theta), dtype=float)
-            bad = ~np.isfinite(values)
-            self.f[start:stop] = values
-            self.ok[start:stop] = ~bad
-            for i in np.flatnonzero(bad):
-                self.reasons[start + i] = f"objective returned {values[i]}"
-                self.f[start + i] = self.penalty()
-        else:
-            for i, x in enumerate(X):
-                self._one(start + i, x)
-                self.n = start + i + 1
-                if self.progress_file and time.monotonic() - self._beat > 0.5:
-                    self._heartbeat()
-        self.n = stop
-        if truncated:  # the last batch only partly fits: record that part, then stop the optimiser
-            raise BudgetExhausted
-        return self.f[start:stop].copy()
-
-    def _heartbeat(self) -> None:
-        self._beat = time.monotonic()
-        try:
-            tmp = f"{self.progress_file}.{os.getpid()}.tmp"
-            with open(tmp, "w") as fh:
-                fh.write(str(self.n))
-            os.replace(tmp, self.progress_file)
-        except OSError:
-            # Live progress is display only (a remote worker may not see the run directory);
-            # the plant's data never depends on it.
-            self.progress_file = ""
-
-    def _one(self, index: int, x: np.ndarray) -> None:
-        try:
-            ev = self.family.evaluate(x, self.theta, seed=self.seed)
-        except ConfigError:
-            raise  # a bad setting or input is the user's to fix, not a failed experiment
-        except CalibError as exc:  # a simulation or FMU error is a failed experiment, recorded as data
-            self.f[index], self.ok[index] = self.penalty(), False
-            self.reasons[index] = f"{type(exc).__name__}: {exc}"
-            return
-        value = float(ev.value)
-        ok = bool(ev.ok) and math.isfinite(value)
-        self.ok[index] = ok
-        self.f[index] = value if math.isfinite(value) else self.penalty()
-        if not ok:
-            self.reasons[index] = ev.reason or f"objective returned {value}"
-        if ev.info:
-            self.infos[index] = ev.info
-
-    def evaluate_one(self, x: np.ndarray) -> Evaluation:
-        """One point, as ask/tell optimisers see it: the (penalised) value and the ok flag."""
-        value = float(self.evaluate(np.asarray(x, dtype=float)[None, :])[0])
-        index = self.n - 1
-        return Evaluation(value, bool(self.ok[index]), self.reasons.get(index, ""))
-
-
-def optimise(name: str, log: EvaluationLog, lower: np.ndarray, upper: np.ndarray, seed: int, options: Mapping[str, Any]) -> None:
-    """Run optimiser ``name`` on ``log`` until the budget is used; DE evaluates whole generations."""
-    from calib.optim import make_optimizer, run
-
-    optimizer = make_optimizer(name, lower, upper, seed, **dict(options))
-    try:
-        if hasattr(optimizer, "drive_batch"):
-            optimizer.drive_batch(log.evaluate, log.budget - log.n)
-        else:
-            run(optimizer, log.evaluate_one, log.budget - log.n)
-    except BudgetExhausted:
-        pass
-
-
 def run_plant(task: PlantTask) -> PlantResult:
     """Run one plant and return its rows (executed in a worker process)."""
+    from calib.optim import make_optimizer
     from calib.problems import cached_family
 
     started = time.perf_counter()
     cpu_started = time.process_time()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     family = cached_family(task.family)
-    theta = np.asarray(task.theta, dtype=float)
     opt_seed, eval_seed = plant_seeds(task.sweep_seed, task.instance)
-    log = EvaluationLog(family, theta, task.budget, eval_seed, task.progress_file)
-    lower, upper = family.x_space.lower, family.x_space.upper
+    space = family.x_space
+    optimizer = make_optimizer(task.optimizer, space.lower, space.upper, opt_seed, **dict(task.optimizer_options))
+    heartbeat = Heartbeat(task.progress_file)
     try:
-        optimise(task.optimizer, log, lower, upper, opt_seed, task.optimizer_options)
-    except ConfigError:
-        raise  # a bad setting is the user's error: stop the sweep with its message
-    except Exception as exc:
-        # The family itself broke (not a recorded experiment failure): the plant fails, loudly.
+        result = drive(optimizer, family, task.theta, task.budget, seed=eval_seed, progress=heartbeat)
+        status, reason = "ok", ""
+    except CONFIGURATION:
+        raise  # the family cannot run at all: stop the sweep with its message
+    except Exception as exc:  # noqa: BLE001 - the optimiser itself broke: the plant fails, loudly
         # The experiments it ran before are kept (ranked first), the failure row comes last.
+        result = optimizer.result()
+        status = "failed"
+        reason = f"plant raised {type(exc).__name__}: {exc}\n" + traceback.format_exc(limit=-3)
+    rows = plant_rows(family, task, result)
+    if status != "ok":
         import pandas as pd
 
-        reason = f"plant raised {type(exc).__name__}: {exc}"
-        tail = traceback.format_exc(limit=-3)
-        failure = failed_plant_rows(family, task, reason)
-        rows = failure
-        if log.n:
-            done = plant_rows(family, task, log)
-            failure["rank"] = len(done)
-            rows = pd.concat([done, failure], ignore_index=True)
-        return PlantResult(task.instance, rows, "failed", reason + "\n" + tail, log.n,
-                           int((~log.ok[: log.n]).sum()), time.perf_counter() - started, worker, {reason: 1},
-                           time.process_time() - cpu_started)
-    rows = plant_rows(family, task, log)
-    reasons: dict[str, int] = {}
-    for r in log.reasons.values():
-        reasons[r] = reasons.get(r, 0) + 1
-    return PlantResult(
-        task.instance, rows, "ok", "", log.n, int((~log.ok[: log.n]).sum()),
-        time.perf_counter() - started, worker, reasons, time.process_time() - cpu_started,
-    )
+        failure = failed_plant_rows(family, task, reason.splitlines()[0])
+        failure["rank"] = len(rows)
+        rows = pd.concat([rows, failure], ignore_index=True)
+    n_failed = int((~result.ok).sum())
+    reasons = dict(Counter(r for r, ok in zip(result.reasons, result.ok) if not ok))
+    if status != "ok":
+        reasons[reason.splitlines()[0]] = 1
+    return PlantResult(task.instance, rows, status, reason, len(result.F), n_failed, time.perf_counter() - started,
+                       worker, reasons, time.process_time() - cpu_started)
 
 
-def plant_rows(family: Any, task: PlantTask, log: EvaluationLog):
+class Heartbeat:
+    """Writes how many experiments a plant has run, about twice a second (live progress only)."""
+
+    def __init__(self, path: str):
+        self.path, self._beat = path, 0.0
+
+    def __call__(self, n: int) -> None:
+        if not self.path or time.monotonic() - self._beat < 0.5:
+            return
+        self._beat = time.monotonic()
+        try:
+            tmp = f"{self.path}.{os.getpid()}.tmp"
+            with open(tmp, "w") as fh:
+                fh.write(str(n))
+            os.replace(tmp, self.path)
+        except OSError:
+            # Live progress is display only (a remote worker may not see the run directory);
+            # the plant's data never depends on it.
+            self.path = ""
+
+
+def plant_rows(family: Any, task: PlantTask, result: OptimResult):
     """Dataset rows of one plant: the K best distinct ok points, then the distinct failures."""
-    n = log.n
-    X, f, ok = log.X[:n], log.f[:n], log.ok[:n]
-    u = family.x_space.to_unit(X)
+    u = family.x_space.to_unit(result.X)
+    f, ok = result.F, result.ok
     ok_idx = np.flatnonzero(ok)
     best = ok_idx[distinct_best(u[ok_idx], f[ok_idx], task.keep, task.decimals)]
     bad_idx = np.flatnonzero(~ok)
     failures = bad_idx[distinct_in_order(u[bad_idx], task.keep_failures, task.decimals)]
-    return log_rows(family, task, log, np.concatenate([best, failures]).astype(np.int64))
+    return log_rows(family, task, result, np.concatenate([best, failures]).astype(np.int64))
 
 
-def log_rows(family: Any, task: Any, log: EvaluationLog, chosen: np.ndarray):
-    """Dataset rows of the evaluations ``chosen`` (indices into ``log``) of ``task``'s plant, in
-    that order; ``info.eval`` is the index within the log."""
-    reasons = [log.reasons.get(int(i), "") for i in chosen]
-    info_keys = sorted({k for i in chosen for k, v in log.infos.get(int(i), {}).items() if _scalar(v)})
-    infos = {k: [log.infos.get(int(i), {}).get(k) for i in chosen] for k in info_keys}
-    return _frame(family, task, log.X[chosen], log.f[chosen], log.ok[chosen], reasons, infos, chosen)
+def log_rows(family: Any, task: Any, result: OptimResult, chosen: np.ndarray):
+    """Dataset rows of the evaluations ``chosen`` (indices into ``result``) of ``task``'s plant, in
+    that order; ``info.eval`` is the index within the plant's run."""
+    reasons = [result.reasons[int(i)] for i in chosen]
+    extras = [result.extra.get(int(i), {}) for i in chosen]
+    info_keys = sorted({k for e in extras for k, v in e.items() if k.startswith("info.") and _scalar(v)})
+    infos = {k[5:]: [e.get(k) for e in extras] for k in info_keys}
+    X = result.X[chosen] if len(chosen) else np.zeros((0, family.x_space.dim))
+    return _frame(family, task, X, result.F[chosen], result.ok[chosen], reasons, infos, chosen)
 
 
 def failed_plant_rows(family: Any, task: PlantTask, reason: str):
     """The single row that stands for a plant that produced no result (x is NaN)."""
     nan_x = np.full((1, family.x_space.dim), np.nan)
-    value = float(getattr(family, "failure_value", math.inf))
-    return _frame(family, task, nan_x, np.array([value if math.isfinite(value) else 1e12]),
-                  np.array([False]), [reason], {}, np.array([-1]))
+    value = family.failure_value if math.isfinite(family.failure_value) else 1e12
+    return _frame(family, task, nan_x, np.array([value]), np.array([False]), [reason], {}, np.array([-1]))
 
 
 def _scalar(v: Any) -> bool:

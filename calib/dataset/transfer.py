@@ -64,31 +64,28 @@ class TransferSummary:
 
 @dataclass
 class TransferResult:
-    rows: Any  # pandas.DataFrame in the dataset row format, or None when the plant raised
+    rows: Any  # pandas.DataFrame in the dataset row format
     seconds: float
-    error: str = ""
-    """Why the family raised (a bug, not a failed experiment): the plant is retried next run."""
 
 
 def run_transfer(task: TransferTask) -> TransferResult:
     """Evaluate one plant's transferred points (executed in a worker process)."""
-    from calib.dataset.task import EvaluationLog, log_rows
+    from calib.dataset.task import failed_plant_rows, log_rows
+    from calib.history import drive
+    from calib.optim import make_optimizer
     from calib.problems import cached_family
 
     started = time.perf_counter()
     family = cached_family(task.family)
-    theta = np.asarray(task.theta, dtype=float)
     _, eval_seed = plant_seeds(task.sweep_seed, task.instance)
     X = np.asarray(task.X, dtype=float).reshape(len(task.X), family.x_space.dim)
-    log = EvaluationLog(family, theta, len(X), eval_seed)
-    try:
-        if len(X):
-            log.evaluate(X)
-    except ConfigError:
-        raise  # a bad setting is the user's error: stop with its message
-    except Exception as exc:
-        return TransferResult(None, time.perf_counter() - started, f"{type(exc).__name__}: {exc}")
-    rows = log_rows(family, task, log, np.arange(log.n))
+    space = family.x_space
+    if len(X):
+        result = drive(make_optimizer("stored", space.lower, space.upper, points=X), family, task.theta, len(X),
+                       seed=eval_seed)
+        rows = log_rows(family, task, result, np.arange(len(X)))
+    else:  # nothing new to try: an empty part still marks the plant done
+        rows = failed_plant_rows(family, task, "").iloc[:0]
     rows["info.eval"] += task.first_eval  # numbered after the plant's sweep experiments
     rows[SOURCE] = np.asarray(task.sources, dtype=np.int64)
     return TransferResult(rows, time.perf_counter() - started)
@@ -190,8 +187,8 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         progress(count, total)
     for task, outcome in run_tasks(tasks, run_transfer, _instance, workers=workers, scheduler=scheduler,
                                    dask_workers=dask_workers):
-        if isinstance(outcome, Crash) or outcome.error:
-            failed_plants[task.instance] = outcome.reason if isinstance(outcome, Crash) else outcome.error
+        if isinstance(outcome, Crash):
+            failed_plants[task.instance] = outcome.reason
             continue
         rows = outcome.rows
         ok = rows["ok"].astype(bool)

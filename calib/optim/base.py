@@ -38,7 +38,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from calib.errors import ConfigError, SimulationError
+from calib.errors import CONFIGURATION, TRANSIENT, ConfigError
 
 FAILURE_MARGIN = 0.1
 """Penalty margin above the worst finite value, as a fraction of the finite range."""
@@ -88,23 +88,68 @@ def settings_dict(settings: Any) -> dict[str, Any]:
 
 
 # --- values -----------------------------------------------------------------------------------
+RETRIES = 2
+"""Reruns of an experiment that failed transiently (timeout, dead worker) before it counts as failed."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One experiment as the driver recorded it: the family's value (NaN when it gave none), whether
+    it succeeded, why not, its scalar extras, and how it ran."""
+
+    value: float
+    ok: bool = True
+    reason: str = ""
+    info: Mapping[str, Any] = field(default_factory=dict)
+    seconds: float = 0.0
+    attempts: int = 1
+
+
 def as_outcome(value: Any) -> tuple[float, bool, str]:
     """(raw value, ok, reason) from a float or an Evaluation-like object."""
-    if hasattr(value, "value") and hasattr(value, "ok"):
-        raw = float(value.value)
-        ok = bool(value.ok) and math.isfinite(raw)
-        reason = str(getattr(value, "reason", "") or "")
-        if not math.isfinite(raw) and not reason:
-            reason = f"objective returned {raw}"
-        return raw, ok, reason
-    raw = float(value)
-    if math.isfinite(raw):
+    if isinstance(value, (int, float, np.floating, np.integer)):
+        raw = float(value)
+        return (raw, True, "") if math.isfinite(raw) else (raw, False, f"objective returned {raw}")
+    raw = float(value.value)
+    ok = bool(value.ok) and math.isfinite(raw)
+    if ok:  # a reason is recorded for failures; why a success stopped early is the family's info
         return raw, True, ""
-    return raw, False, f"objective returned {raw}"
+    return raw, False, str(value.reason or "") or f"objective returned {raw}"
 
 
-def penalty_value(best: float, worst: float) -> float:
-    """Value told for a non-finite evaluation, given the finite extremes seen (inf if none)."""
+def experiment(call: Callable[[], Any], retries: int = RETRIES) -> Outcome:
+    """Run one experiment and classify what happened: the only place where a failure becomes data.
+
+    - a configuration error (:data:`calib.errors.CONFIGURATION`: the family cannot run at all)
+      propagates, so the command stops before it spends its budget;
+    - a transient error (:data:`calib.errors.TRANSIENT`: a timeout, a dead worker) is retried up to
+      ``retries`` times, and the attempts are recorded;
+    - any other exception, a NaN or an inf is one failed experiment, recorded with its reason.
+    """
+    attempts = 0
+    t0 = time.perf_counter()
+    while True:
+        attempts += 1
+        try:
+            value = call()
+        except CONFIGURATION:
+            raise
+        except TRANSIENT as err:
+            if attempts <= retries:
+                continue
+            return Outcome(math.nan, False, f"{err.reason}: {err}", {}, time.perf_counter() - t0, attempts)
+        except Exception as err:  # noqa: BLE001 - a failed experiment is data, with its reason
+            return Outcome(math.nan, False, f"{type(err).__name__}: {err}", {}, time.perf_counter() - t0, attempts)
+        raw, ok, reason = as_outcome(value)
+        info = {k: v for k, v in dict(getattr(value, "info", None) or {}).items() if np.isscalar(v)}
+        return Outcome(raw, ok, reason, info, time.perf_counter() - t0, attempts)
+
+
+def penalty_value(best: float, worst: float, failure_value: float = math.inf) -> float:
+    """Value told for a failure without a finite value of its own: the family's ``failure_value``
+    when finite, else the worst finite value seen plus 10 % of the range (0 if none seen)."""
+    if math.isfinite(failure_value):
+        return failure_value
     if not math.isfinite(worst):
         return 0.0
     spread = worst - best
@@ -112,51 +157,62 @@ def penalty_value(best: float, worst: float) -> float:
     return worst + margin
 
 
-def penalise(raw: np.ndarray) -> np.ndarray:
-    """Replace non-finite entries of ``raw`` by the worst finite value plus a margin."""
+def penalise(raw: np.ndarray, failure_value: float = math.inf) -> np.ndarray:
+    """Replace non-finite entries of ``raw`` by the penalty of :func:`penalty_value`."""
     raw = np.asarray(raw, dtype=float)
     finite = np.isfinite(raw)
-    if finite.all():
-        return raw.copy()
     out = raw.copy()
-    if finite.any():
-        out[~finite] = penalty_value(raw[finite].min(), raw[finite].max())
-    else:
-        out[:] = 0.0
+    if not finite.all():
+        seen = raw[finite]
+        out[~finite] = penalty_value(seen.min() if len(seen) else math.inf,
+                                     seen.max() if len(seen) else -math.inf, failure_value)
     return out
 
 
 class History:
-    """Every evaluation an optimiser was told, in order."""
+    """Every evaluation an optimiser was told, in order, with how each experiment ran."""
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, failure_value: float = math.inf):
         self.dim = int(dim)
+        self.failure_value = float(failure_value)
         self._x: list[np.ndarray] = []
         self._raw: list[float] = []
         self._ok: list[bool] = []
         self._reasons: list[str] = []
+        self._extra: dict[int, dict[str, Any]] = {}
+        self._seconds: list[float] = []
         self._best = math.inf
         self._worst = -math.inf
 
     def __len__(self) -> int:
         return len(self._raw)
 
-    def add(self, x: np.ndarray, value: Any) -> tuple[float, bool, str]:
+    def add(self, x: np.ndarray, value: Any, columns: Mapping[str, Any] | None = None) -> tuple[float, bool, str]:
+        """Record one told point; ``value`` is a float, an Evaluation or an :class:`Outcome`
+        (whose info and attempts are kept); ``columns`` are extra per-evaluation columns."""
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape != (self.dim,):
             raise ConfigError(f"told point has shape {x.shape}, expected ({self.dim},)")
         raw, ok, reason = as_outcome(value)
+        extra = dict(columns or {})
+        if isinstance(value, Outcome):
+            extra.update({f"info.{k}": v for k, v in value.info.items()})
+            if value.attempts > 1:
+                extra["attempts"] = value.attempts
+        if extra:
+            self._extra[len(self._raw)] = extra
         self._x.append(x.copy())
         self._raw.append(raw)
         self._ok.append(ok)
         self._reasons.append(reason)
+        self._seconds.append(float(getattr(value, "seconds", 0.0) or 0.0))
         if math.isfinite(raw):
             self._best, self._worst = min(self._best, raw), max(self._worst, raw)
         return raw, ok, reason
 
     def penalised(self, raw: float) -> float:
         """``raw`` if finite, else the penalty the current history implies (O(1))."""
-        return raw if math.isfinite(raw) else penalty_value(self._best, self._worst)
+        return raw if math.isfinite(raw) else penalty_value(self._best, self._worst, self.failure_value)
 
     @property
     def X(self) -> np.ndarray:
@@ -175,9 +231,18 @@ class History:
         return list(self._reasons)
 
     @property
+    def seconds(self) -> np.ndarray:
+        return np.array(self._seconds, dtype=float)
+
+    @property
+    def extra(self) -> dict[int, dict[str, Any]]:
+        """Per-evaluation extra columns (``info.*``, ``z.*``, ``attempts``) by evaluation index."""
+        return self._extra
+
+    @property
     def F(self) -> np.ndarray:
         """Values as optimisers use them: raw values with non-finite ones penalised."""
-        return penalise(self.raw)
+        return penalise(self.raw, self.failure_value)
 
 
 @dataclass
@@ -208,6 +273,10 @@ class OptimResult:
     """Wall-clock time of the whole run, objective included."""
     optimizer_seconds: float = 0.0
     """Time spent inside ask/tell (or the driver) excluding objective calls."""
+    eval_seconds: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Seconds of each evaluation (retries included)."""
+    extra: dict[int, dict[str, Any]] = field(default_factory=dict)
+    """Extra columns of some evaluations (``info.*``, ``z.*``, ``attempts``) by index."""
 
     @property
     def n_failed(self) -> int:
@@ -289,6 +358,10 @@ class Optimizer:
         self.history = History(self.dim)
         self.settings: Any = None
 
+    def set_failure_value(self, value: float) -> None:
+        """The family's value for failed experiments (inf: the worst seen plus a margin)."""
+        self.history.failure_value = float(value)
+
     def close(self) -> None:
         """Release resources (the worker thread of a driven optimiser used by ask/tell)."""
 
@@ -330,6 +403,8 @@ class Optimizer:
             settings=self.describe(),
             seconds=seconds,
             optimizer_seconds=optimizer_seconds,
+            eval_seconds=h.seconds,
+            extra=dict(h.extra),
         )
 
 
@@ -356,6 +431,11 @@ class DrivenOptimizer(Optimizer):
     def drive(self, evaluate: Callable[[np.ndarray], float], budget: int) -> None:  # pragma: no cover
         """Call ``evaluate`` at most ``budget`` times; it records and returns the penalised value."""
         raise NotImplementedError
+
+    def drive_batch(self, evaluate: Callable[[np.ndarray], np.ndarray], budget: int) -> None:
+        """As :meth:`drive` with an ``evaluate`` of rows (k, n) -> k values (a vectorised
+        objective); optimisers that propose whole populations override it."""
+        self.drive(lambda x: float(evaluate(np.asarray(x, dtype=float)[None, :])[0]), budget)
 
     # --- ask/tell through a worker thread ---------------------------------------------------
     _thread: Any = None
@@ -429,64 +509,82 @@ class BudgetExhausted(Exception):
     """
 
 
-def evaluate_objective(objective: Callable[[np.ndarray], Any], x: np.ndarray) -> Any:
-    """Call the objective; a SimulationError becomes a failed evaluation with its message."""
-    try:
-        return objective(x.copy())
-    except SimulationError as err:
-        return _Failure(float("nan"), False, f"SimulationError: {err}")
-
-
-@dataclass(frozen=True)
-class _Failure:
-    value: float
-    ok: bool
-    reason: str
-
-
-def run(optimizer: Optimizer, objective: Callable[[np.ndarray], Any], budget: int) -> OptimResult:
+def run(
+    optimizer: Optimizer,
+    objective: Callable[[np.ndarray], Any],
+    budget: int,
+    *,
+    batch: Callable[[np.ndarray], np.ndarray] | None = None,
+    failure_value: float = math.inf,
+    retries: int = RETRIES,
+    progress: Callable[[int], None] | None = None,
+) -> OptimResult:
     """Minimise ``objective`` with ``optimizer`` until its history holds ``budget`` evaluations.
 
-    The budget counts everything the optimiser was told, so an optimiser that already holds k
-    evaluations (resumed, or told stored points) makes ``budget - k`` more.
+    The one evaluation driver: every experiment of every command runs here, through
+    :func:`experiment`, so one failure policy holds everywhere. ``objective(x)`` returns a float or
+    an Evaluation; ``batch(X)``, if given, returns the raw values of the rows of X at once (a
+    vectorised formula) and is used by optimisers that propose whole populations. A failure is
+    told as its penalised value (``failure_value`` when finite, see :func:`penalty_value`), and
+    the best point is chosen among successes only.
 
-    ``objective(x)`` returns a float or an Evaluation. A raised
-    :class:`calib.errors.SimulationError` is recorded as a failed evaluation; any other
-    exception propagates (it is a bug, not data).
+    The budget counts everything the optimiser was told, so an optimiser that already holds k
+    evaluations (resumed, or told stored points) makes ``budget - k`` more. ``progress(n)`` is
+    called with the number of evaluations after each one.
     """
     budget = int(budget)
     if budget < 1:
         raise ConfigError(f"budget must be a positive number of evaluations, got {budget}")
-    done = len(optimizer.history)
     if optimizer.capacity is not None and budget > optimizer.capacity:
         raise ConfigError(
             f"optimiser {optimizer.name!r} can propose {optimizer.capacity} points, budget is {budget}"
         )
+    history = optimizer.history
+    optimizer.set_failure_value(failure_value)
     t_start = time.perf_counter()
     t_objective = 0.0
-    if isinstance(optimizer, AskTellOptimizer):
-        for _ in range(budget - done):
-            x = optimizer.ask()
-            t0 = time.perf_counter()
-            value = evaluate_objective(objective, x)
-            t_objective += time.perf_counter() - t0
-            optimizer.tell(x, value)
-    elif isinstance(optimizer, DrivenOptimizer):
-        history = optimizer.history
 
-        def evaluate(x: np.ndarray) -> float:
-            nonlocal t_objective
-            if len(history) >= budget:
+    def evaluate(X: np.ndarray) -> list[Outcome]:
+        nonlocal t_objective
+        t0 = time.perf_counter()
+        if batch is not None and len(X) > 1:
+            raw = np.asarray(batch(X), dtype=float).reshape(len(X))
+            each = (time.perf_counter() - t0) / len(X)
+            out = [Outcome(float(v), True, "", {}, each) if math.isfinite(v)
+                   else Outcome(float(v), False, f"objective returned {v}", {}, each) for v in raw]
+        else:
+            out = [experiment(lambda x=x: objective(x.copy()), retries) for x in X]
+        t_objective += time.perf_counter() - t0
+        return out
+
+    if isinstance(optimizer, AskTellOptimizer):
+        while len(history) < budget:
+            x = np.asarray(optimizer.ask(), dtype=float)
+            optimizer.tell(x, evaluate(x[None, :])[0])
+            if progress:
+                progress(len(history))
+    elif isinstance(optimizer, DrivenOptimizer):
+
+        def evaluate_rows(X: np.ndarray) -> np.ndarray:
+            X = np.clip(np.atleast_2d(np.asarray(X, dtype=float)), optimizer.lower, optimizer.upper)
+            room = budget - len(history)
+            if room <= 0:
                 raise BudgetExhausted
-            x = np.clip(np.asarray(x, dtype=float).reshape(-1), optimizer.lower, optimizer.upper)
-            t0 = time.perf_counter()
-            value = evaluate_objective(objective, x)
-            t_objective += time.perf_counter() - t0
-            raw, _, _ = history.add(x, value)
-            return history.penalised(raw)
+            values = []
+            for x, outcome in zip(X[:room], evaluate(X[:room])):
+                raw, _, _ = history.add(x, outcome)
+                values.append(history.penalised(raw))
+            if progress:
+                progress(len(history))
+            if len(X) > room:  # the last population only partly fits: record that part, then stop
+                raise BudgetExhausted
+            return np.asarray(values)
 
         try:
-            optimizer.drive(evaluate, budget)
+            if batch is not None:
+                optimizer.drive_batch(evaluate_rows, budget - len(history))
+            else:
+                optimizer.drive(lambda x: float(evaluate_rows(x)[0]), budget - len(history))
         except BudgetExhausted:
             pass
     else:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from calib.errors import ConfigError
-from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation, Family
+from calib.problems.base import CRASH_VALUE, BaseFamily, DeclaredFamily, Evaluation, Family
 
 BUILTINS: dict[str, str] = {
     "rosenbrock": "calib.problems.rosenbrock:RosenbrockFamily",
@@ -53,10 +53,13 @@ def _call_factory(factory: Callable[..., Any], options: Mapping[str, Any], label
                 f"unknown option(s) {unknown} for problem {label!r}; it accepts {sorted(sig.parameters)}"
             )
     family = factory(**options)
-    for attr in ("x_space", "theta_space", "evaluate", "sample_theta"):
+    if isinstance(family, BaseFamily):
+        return family
+    # A user's object: the one place its capabilities are read, into the declared protocol.
+    for attr in ("x_space", "theta_space", "evaluate", "spec"):
         if not hasattr(family, attr):
             raise ConfigError(f"problem {label!r} returned {type(family).__name__}, which has no {attr!r}")
-    return family
+    return DeclaredFamily(family)
 
 
 def resolve_family(spec: str | Mapping[str, Any], options: Mapping[str, Any] | None = None) -> Family:

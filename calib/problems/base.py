@@ -11,7 +11,6 @@ processes, which rebuild the family with :func:`calib.problems.resolve_family` a
 
 from __future__ import annotations
 
-import hashlib
 import math
 from pathlib import Path
 from dataclasses import dataclass, field
@@ -19,6 +18,8 @@ from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
+from calib.errors import ConfigError
+from calib.manifest import sha256_file
 from calib.space import Space
 
 CRASH_VALUE = math.log(1e3) + 2 * math.log(1001.0)
@@ -45,7 +46,19 @@ class Evaluation:
 
 @runtime_checkable
 class Family(Protocol):
-    """A family of optimisation problems min_x f(x; theta), theta ~ p(theta)."""
+    """A family of optimisation problems min_x f(x; theta), theta ~ p(theta).
+
+    Besides f, a family declares what else it can do, so generic code asks the declaration
+    instead of probing for attributes:
+
+    - ``vectorised``: ``values(X, theta)`` evaluates many x at once (a formula);
+    - ``output_names`` / ``input_names``: non-empty for a closed-loop family, whose
+      ``experiment(x, theta, seed)`` returns trajectories (:class:`calib.loop.ExperimentResult`)
+      of these signals;
+    - ``default_x``, ``default_theta``: a good configuration and a nominal plant (None: the box
+      centre); ``warm_start``: a known good x to start a search from (None: none);
+    - ``describe()``: what a manifest records to identify the family (FMU checksum included).
+    """
 
     name: str
     theta_space: Space
@@ -54,6 +67,12 @@ class Family(Protocol):
     """Box of the decision variables."""
     failure_value: float
     """Value told to optimisers for an evaluation that failed without a value of its own."""
+    vectorised: bool
+    output_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    default_x: np.ndarray | None
+    default_theta: np.ndarray | None
+    warm_start: np.ndarray | None
 
     @property
     def spec(self) -> dict[str, Any]:
@@ -64,23 +83,41 @@ class Family(Protocol):
         """Draw ``n`` parameter vectors from p(theta), shape (n, theta_space.dim)."""
         ...
 
-    def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation:
+    def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation | float:
         """Evaluate f(x; theta) for one x. ``seed`` drives any noise of the experiment."""
         ...
 
-    def evaluate_batch(self, X: np.ndarray, theta: np.ndarray, seed: int = 0) -> list[Evaluation]:
-        """Evaluate many x at once (vectorised where the formula allows it)."""
+    def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Raw values of the rows of X (only when ``vectorised``)."""
+        ...
+
+    def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
+        """One closed-loop experiment with its trajectories (only for closed-loop families)."""
+        ...
+
+    def describe(self) -> dict[str, Any]:
         ...
 
 
 class BaseFamily:
-    """Helpers shared by families: uniform p(theta), batch fallback, NaN guarding."""
+    """The declared defaults of a family: uniform p(theta), no batch formula, no trajectories."""
 
     name: str = "family"
     theta_space: Space
     x_space: Space
     failure_value: float = float("inf")
-    """Subclasses set a finite value; inf is replaced by a large multiple of the worst seen."""
+    """Subclasses set a finite value; inf is replaced by the worst seen plus a margin."""
+    vectorised: bool = False
+    output_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    default_x: np.ndarray | None = None
+    default_theta: np.ndarray | None = None
+    warm_start: np.ndarray | None = None
+    fmu_path: Path | None = None
+
+    @property
+    def closed_loop(self) -> bool:
+        return bool(self.output_names)
 
     @property
     def spec(self) -> dict[str, Any]:  # pragma: no cover - every family overrides it
@@ -88,6 +125,12 @@ class BaseFamily:
 
     def sample_theta(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
         return self.theta_space.sample(n, seed)
+
+    def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        raise ConfigError(f"problem {self.name!r} has no vectorised formula")
+
+    def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
+        raise ConfigError(f"problem {self.name!r} has no closed-loop experiment to simulate")
 
     def evaluate_batch(self, X: np.ndarray, theta: np.ndarray, seed: int = 0) -> list[Evaluation]:
         X = np.atleast_2d(X)
@@ -109,11 +152,42 @@ class BaseFamily:
             "x_space": self.x_space.to_dicts(),
             "failure_value": self.failure_value,
         }
-        fmu = getattr(self, "fmu_path", None)
-        if fmu is not None and Path(fmu).is_file():
-            out["fmu"] = str(fmu)
-            out["fmu_sha256"] = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
+        if self.fmu_path is not None and Path(self.fmu_path).is_file():
+            out["fmu"] = str(self.fmu_path)
+            out["fmu_sha256"] = sha256_file(self.fmu_path)
         return out
+
+
+class DeclaredFamily(BaseFamily):
+    """A user factory's object (``package.module:factory``) seen through the declared protocol:
+    it needs only ``theta_space``, ``x_space``, ``spec`` and ``evaluate``; every capability it
+    does not declare takes the :class:`BaseFamily` default."""
+
+    def __init__(self, obj: Any):
+        self.obj = obj
+        self.name = str(getattr(obj, "name", type(obj).__name__))
+        self.theta_space, self.x_space = obj.theta_space, obj.x_space
+        for attr in ("failure_value", "vectorised", "output_names", "input_names", "default_x", "default_theta",
+                     "warm_start", "fmu_path"):
+            if hasattr(obj, attr):
+                setattr(self, attr, getattr(obj, attr))
+
+    @property
+    def spec(self) -> dict[str, Any]:
+        return self.obj.spec
+
+    def sample_theta(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
+        sample = getattr(self.obj, "sample_theta", None)
+        return sample(n, seed) if sample is not None else super().sample_theta(n, seed)
+
+    def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation | float:
+        return self.obj.evaluate(x, theta, seed)
+
+    def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        return self.obj.values(X, theta)
+
+    def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
+        return self.obj.experiment(x, theta, seed)
 
 
 Objective = Callable[[np.ndarray], float]

@@ -29,6 +29,8 @@ F_STAR = 1.0
 class CurvedFamily(BaseFamily):
     """Optima on a curved d-manifold in [0, 1]^n; multimodal, ill-conditioned landscape."""
 
+    vectorised = True
+
     def __init__(self, n: int = 20, d: int = 3, ripple: float = 0.5, frequency: float = 3.0):
         n, d = int(n), int(d)
         if n < 2 or not 1 <= d < n:

@@ -26,6 +26,8 @@ def rosenbrock_values(X: np.ndarray, theta: np.ndarray) -> np.ndarray:
 class RosenbrockFamily(BaseFamily):
     """Parametrised n-dimensional Rosenbrock functions (n = 20 in the paper)."""
 
+    vectorised = True
+
     def __init__(self, n: int = 20):
         n = int(n)
         if n < 2:

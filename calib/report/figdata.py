@@ -373,9 +373,22 @@ class TrajectoryBand:
     n_failed: int
 
 
-def trajectory_bands(traj: pd.DataFrame, signals: Sequence[str] = ("p", "psi", "u"), points: int = 400,
+NOT_SIGNALS = {"plant", "method", "t", "ok", "J", "osqp_iterations", "compute_time", "qp_status"}
+"""Columns of a stored trajectory table that are not signals of the plant."""
+
+
+def signal_names(traj: pd.DataFrame) -> list[str]:
+    """The plant's signals in a stored trajectory table, in column order: outputs and inputs
+    (``<s>_ref``, ``<s>_true`` and ``<s>_disturbance`` belong to their signal ``s``)."""
+    derived = ("_ref", "_true", "_disturbance")
+    return [c for c in traj.columns if c not in NOT_SIGNALS and not c.startswith("x_hat_") and not c.endswith(derived)]
+
+
+def trajectory_bands(traj: pd.DataFrame, signals: Sequence[str] | None = None, points: int = 400,
                      max_failed_shown: int = 20) -> dict[str, TrajectoryBand]:
-    """Resample each plant's run onto one grid and summarise; a failed run is counted and drawn."""
+    """Resample each plant's run onto one grid and summarise; a failed run is counted and drawn.
+    ``signals`` default to every signal of the table; each one's reference is ``<s>_ref``."""
+    signals = signal_names(traj) if signals is None else list(signals)
     runs = [(plant, g.sort_values("t")) for plant, g in traj.groupby("plant", sort=True)]
     t_end = max(float(g["t"].max()) for _, g in runs)
     t_start = min(float(g["t"].min()) for _, g in runs)
@@ -400,10 +413,10 @@ def trajectory_bands(traj: pd.DataFrame, signals: Sequence[str] = ("p", "psi", "
         else:
             mean = lo = hi = np.full(grid.size, np.nan)
         out[signal] = TrajectoryBand(signal, grid, mean, lo, hi, failed, failed_plants, len(ok_rows), len(failed_plants))
-    if "p_ref" in traj:
-        plant, g = runs[0]
-        ref = np.interp(grid, g["t"].to_numpy(float), g["p_ref"].to_numpy(float))
-        out["p_ref"] = TrajectoryBand("p_ref", grid, ref, ref, ref, [], [], 1, 0)
+    plant, g = runs[0]
+    for name in [f"{s}_ref" for s in signals if f"{s}_ref" in traj]:
+        ref = np.interp(grid, g["t"].to_numpy(float), g[name].to_numpy(float))
+        out[name] = TrajectoryBand(name, grid, ref, ref, ref, [], [], 1, 0)
     return out
 
 

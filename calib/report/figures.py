@@ -211,9 +211,9 @@ def histogram_grid(title: str, variables: Sequence[Mapping[str, Any]], groups: M
 
 
 def trajectory_figure(method: str, bands: Mapping[str, D.TrajectoryBand], colour: str, single: bool = False) -> Figure:
-    """p with p_ref, psi and u on stacked panels: mean and 10-90 % band of successful runs, failed runs drawn."""
-    signals = [s for s in ("p", "psi", "u") if s in bands]
-    labels = {"p": "cart position p [m]", "psi": "pole angle psi [rad]", "u": "force u [N]"}
+    """Each signal (with its reference) on a stacked panel: mean and 10-90 % band of successful
+    runs, failed runs drawn."""
+    signals = [s for s in bands if not s.endswith("_ref")]
     layout = _layout(height=200 * len(signals) + 80)
     layout.pop("xaxis"), layout.pop("yaxis")
     data: list[dict] = []
@@ -228,8 +228,9 @@ def trajectory_figure(method: str, bands: Mapping[str, D.TrajectoryBand], colour
                                     "showticklabels": i == len(signals) - 1,
                                     "title": {"text": "time t [s]"} if i == len(signals) - 1 else None}
         layout[f"yaxis{suffix}"] = {"domain": [top - step + 0.06, top], "anchor": ax, "gridcolor": "#eee", "zeroline": False,
-                                    "title": {"text": labels[s], "font": {"size": 11}}}
-        focus = _focus_range(b, bands.get("p_ref") if s == "p" else None)
+                                    "title": {"text": s, "font": {"size": 11}}}
+        ref = bands.get(f"{s}_ref")
+        focus = _focus_range(b, ref)
         if focus is not None:
             # Scale to the successful runs: a diverging failed run would flatten them into a line.
             layout[f"yaxis{suffix}"]["range"] = focus
@@ -238,9 +239,9 @@ def trajectory_figure(method: str, bands: Mapping[str, D.TrajectoryBand], colour
         data.append({"type": "scatter", "x": _list(b.t), "y": _list(b.mean), "mode": "lines",
                      "name": "measured" if single else "mean of successful runs",
                      "line": {"color": colour}, "legendgroup": "mean", "showlegend": i == 0, "xaxis": ax, "yaxis": ay})
-        if s == "p" and "p_ref" in bands:
-            data.append({"type": "scatter", "x": _list(bands["p_ref"].t), "y": _list(bands["p_ref"].mean), "mode": "lines",
-                         "name": "reference p_ref", "line": {"color": "black", "dash": "dash", "width": 1},
+        if ref is not None:
+            data.append({"type": "scatter", "x": _list(ref.t), "y": _list(ref.mean), "mode": "lines",
+                         "name": f"reference {s}_ref", "line": {"color": "black", "dash": "dash", "width": 1},
                          "xaxis": ax, "yaxis": ay})
         for j, y in enumerate(b.failed):
             data.append({"type": "scatter", "x": _list(b.t), "y": _list(y), "mode": "lines", "name": "failed run",

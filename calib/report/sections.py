@@ -596,7 +596,7 @@ def simulation_section(run: Run, ctx: Context, sid: str) -> Section:
         return sec
     if "plant" not in traj:
         traj = traj.assign(plant=0)
-    sec.add(F.trajectory_figure("p with p_ref, psi and u", D.trajectory_bands(traj), F.PALETTE[0], single=traj["plant"].nunique() == 1))
+    sec.add(F.trajectory_figure("outputs with their references, and inputs", D.trajectory_bands(traj), F.PALETTE[0], single=traj["plant"].nunique() == 1))
     return sec
 
 

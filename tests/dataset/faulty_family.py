@@ -1,11 +1,12 @@
 """A deliberately faulty problem family for the sweep fault tests (``faulty_family:make``).
 
 theta = (mode, a). f(x; theta) = sum((x - a)^2), x in [-1, 1]^2, except by mode (rounded):
-0 normal; 1 the worker process exits (os._exit) on every attempt; 2 the objective raises a bug
-(a plain RuntimeError); 3 the worker kills itself with SIGKILL on the first attempt only (a marker
+0 normal; 1 the worker process exits (os._exit) on every attempt; 2 the objective raises
+(a plain RuntimeError: every experiment fails); 3 the worker kills itself with SIGKILL on the first attempt only (a marker
 file in ``marker_dir`` remembers the attempt); 4 a segfault; 5 experiments with x2 > 0.3 fail with
-a SimulationError (a failed experiment, recorded as data); 6 returns NaN for x[0] > 0.5; 7 raises a bug on the 4th experiment of the plant; 8 raises while a
-file ``broken`` exists in ``marker_dir`` (a fault the user fixes between runs).
+a SimulationError (a failed experiment, recorded as data); 6 returns NaN for x[0] > 0.5; 7 raises on the 4th experiment of the plant; 8 raises while a
+file ``broken`` exists in ``marker_dir``,
+the worker process exits (a fault the user fixes between runs).
 ``delay`` seconds are slept per experiment, to make plants last long enough to interrupt.
 """
 
@@ -54,7 +55,7 @@ class FaultyFamily(BaseFamily):
         if mode == 4:
             ctypes.string_at(0)
         if mode == 8 and (Path(self.marker_dir) / "broken").exists():
-            raise RuntimeError("licence server unreachable")
+            os._exit(1)
         if mode == 7:
             self._calls[a] = self._calls.get(a, 0) + 1
             if self._calls[a] == 4:

@@ -37,18 +37,22 @@ def test_failed_experiments_and_failed_plants_are_rows_with_reasons(tmp_path):
     plan = write_plan(tmp_path / "plan.csv", [(0, 0.1), (1, 0.2), (2, 0.3), (4, 0.4), (5, 0.5), (6, 0.6), (0, -0.5), (7, 0.7)])
     out = tmp_path / "run"
     summary = run_sweep(_faulty(tmp_path), out, plan="table", plan_file=plan, settings=SETTINGS, workers=2)
-    assert (summary.done, summary.failed) == (8, 4)
+    assert (summary.done, summary.failed) == (8, 2)
     data = load_dataset(out)
     _check_rows(data, list(range(8)))
-    # A plant that broke after three experiments keeps them, then its failure row.
+    # An objective that raises is a failed experiment (data), and the search goes on.
     seven = data[data["instance"] == 7]
-    assert seven["ok"].tolist() == [True, True, True, False]
-    assert seven["reason"].iloc[-1] == "plant raised RuntimeError: bug after three experiments"
+    assert seven["ok"].tolist() == [True] * 5 + [False]
+    assert seven["reason"].iloc[-1] == "RuntimeError: bug after three experiments"
+    two = data[data["instance"] == 2]
+    assert len(two) == 5 and not two["ok"].any() and (two["f"] == 99.0).all()
+    assert (two["reason"] == "RuntimeError: bug in the objective for a=0.3").all()
+    # A worker that dies on every attempt fails its plant, after the retries.
     reasons = {i: r for i, r in summary.failed_plants.items()}
+    assert sorted(reasons) == [1, 3]
     assert "worker process died 2 times" in reasons[1]  # os._exit on every attempt
     assert "worker process died 2 times" in reasons[3]  # segfault
-    assert reasons[2].startswith("plant raised RuntimeError: bug in the objective for a=0.3")
-    for instance in (1, 2, 3):
+    for instance in (1, 3):
         row = data[data["instance"] == instance]
         assert len(row) == 1 and not row["ok"].iloc[0] and row["f"].iloc[0] == 99.0
         assert np.isnan(row[["x.x1", "x.x2"]].to_numpy()).all()
@@ -63,7 +67,7 @@ def test_failed_experiments_and_failed_plants_are_rows_with_reasons(tmp_path):
     assert len(nan_rows) >= 1 and (nan_rows["reason"] == "objective returned nan").all()
     assert ok["info.mode"].tolist() == [5] * 5
     info = dataset_info(out)
-    assert info["failed_plants"] == 4
+    assert info["failed_plants"] == 2
     assert info["experiment_failures"]["SimulationError: plant fell over"] == len(bad)
     journal = {e["instance"]: e for e in RunStore(out).finished().values()}
     assert journal[1]["attempts"] == 2 and journal[1]["status"] == "failed"
@@ -268,13 +272,13 @@ def test_transfer_pass_records_failed_experiments_and_retries_a_raising_plant(tm
     from calib.dataset.transfer import transfer_optima
     from calib.errors import DataError
 
-    # Plant 2 fails experiments with x2 > 0.3 (data); plant 3 raises while `broken` exists.
+    # Plant 2 fails experiments with x2 > 0.3 (data); plant 3 kills its worker while `broken` exists.
     plan = write_plan(tmp_path / "plan.csv", [(0, 0.9), (0, -0.9), (5, 0.0), (8, 0.1)])
     out = tmp_path / "run"
     run_sweep(_faulty(tmp_path), out, plan="table", plan_file=plan, settings=SETTINGS, workers=2)
     best = load_dataset(out).query("rank == 0").set_index("instance")
     (tmp_path / "broken").write_text("")
-    with pytest.raises(DataError, match=r"failed for plant\(s\) 3 \(RuntimeError: licence server unreachable\)"):
+    with pytest.raises(DataError, match=r"failed for plant\(s\) 3 \(worker process died"):
         transfer_optima(out, workers=2)
     done = RunStore(out).finished_transfers()
     assert sorted(done) == [0, 1, 2]

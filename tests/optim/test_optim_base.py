@@ -62,15 +62,42 @@ def test_all_failed_run_has_no_best():
     assert np.all(r.F == 0.0) and r.n_failed == 3
 
 
-def test_run_rejects_a_bad_budget_and_propagates_bugs():
+def test_run_rejects_a_bad_budget_and_classifies_failures():
+    from calib.errors import ExperimentTimeout, FMUError
+
     with pytest.raises(ConfigError, match="budget"):
         run(RandomSearch([0.0], [1.0]), lambda x: 0.0, 0)
 
     def buggy(x):
         raise KeyError("bug")
 
-    with pytest.raises(KeyError):
-        run(RandomSearch([0.0], [1.0]), buggy, 2)
+    # Any exception of the objective is one failed experiment: recorded with its reason, search goes on.
+    r = run(RandomSearch([0.0], [1.0]), buggy, 2)
+    assert r.n_failed == 2 and r.reasons == ["KeyError: 'bug'"] * 2 and r.best_f == math.inf
+
+    # A configuration error stops the run before anything is recorded.
+    def broken(x):
+        raise FMUError("no binary for this platform")
+
+    opt = RandomSearch([0.0], [1.0])
+    with pytest.raises(FMUError):
+        run(opt, broken, 3)
+    assert len(opt.history) == 0
+
+    # A transient error is retried (bounded), every attempt counted; it fails only when it persists.
+    calls = {"n": 0}
+
+    def flaky(x):
+        calls["n"] += 1
+        if calls["n"] % 2:
+            raise ExperimentTimeout("took 61 s > 60 s")
+        return 1.0
+
+    r = run(RandomSearch([0.0], [1.0]), flaky, 2, failure_value=50.0)
+    assert r.ok.all() and [r.extra[i]["attempts"] for i in (0, 1)] == [2, 2]
+    r = run(RandomSearch([0.0], [1.0]), lambda x: (_ for _ in ()).throw(ExperimentTimeout("slow")), 1,
+            failure_value=50.0, retries=1)
+    assert r.reasons == ["timeout: slow"] and r.F.tolist() == [50.0] and r.extra[0]["attempts"] == 2
 
 
 def test_run_continues_an_optimiser_to_the_total_budget():

@@ -126,7 +126,7 @@ def test_calibration_section_draws_the_run_and_tables_the_result(tmp_path, runs)
 
 def test_a_real_closed_loop_simulation_is_drawn_from_its_files(tmp_path):
     try:
-        from calib.loop import run_simulation
+        from calib.simulate import run_simulation
         from calib.problems.cartpole import default_fmu
     except ImportError as exc:
         pytest.skip(f"the closed loop is not in this checkout: {exc}")
