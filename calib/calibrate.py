@@ -7,6 +7,8 @@ embedding with ``decode`` (the linear decoders, PCA) plugs in the same way.
 
 from __future__ import annotations
 
+import json
+import os
 import warnings
 from collections import deque
 from dataclasses import asdict, dataclass
@@ -16,10 +18,10 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from calib.errors import ConfigError
+from calib.errors import ConfigError, DataError
 from calib.history import best_row, drive, frame
 from calib.optim.base import AskTellOptimizer
-from calib.manifest import write_json, write_manifest
+from calib.manifest import DirLock, temp_file, write_json, write_manifest
 from calib.problems.base import Family
 from calib.space import Space
 from calib.stored import StoredOptima
@@ -60,6 +62,78 @@ class MetaGLISSettings:
 
 
 INITIAL_DESIGNS = ("lhs", "data", "nearest")
+
+MODEL_SETTINGS = "metaglis.json"
+"""File of a model directory holding the Meta-GLIS settings calibrate runs with by default."""
+VALIDATIONS = "validations.jsonl"
+"""File of a model directory listing the validations of the model: one line per bound computed."""
+
+
+def save_model_settings(model_dir: str | Path, settings: MetaGLISSettings) -> None:
+    """Store the Meta-GLIS settings that travel with the model (written at train time)."""
+    write_json(Path(model_dir) / MODEL_SETTINGS, asdict(settings))
+
+
+def model_settings(model_dir: str | Path) -> MetaGLISSettings:
+    """The model's Meta-GLIS settings; a model trained before they were stored gets the defaults."""
+    from calib.optim.base import settings_from_mapping
+
+    path = Path(model_dir) / MODEL_SETTINGS
+    if not path.is_file():
+        return MetaGLISSettings()
+    return settings_from_mapping(MetaGLISSettings, json.loads(path.read_text()), owner="meta-glis")
+
+
+def covered(settings: MetaGLISSettings) -> dict[str, Any]:
+    """The part of the settings a validation's bound is about (its seeds vary per plant)."""
+    return {k: v for k, v in asdict(settings).items() if k != "seed"}
+
+
+def record_validation(model_dir: str | Path, entry: Mapping[str, Any]) -> None:
+    """Append one validation's bounds to the model's list (an O_APPEND line: never torn by a
+    concurrent writer)."""
+    line = (json.dumps(dict(entry), sort_keys=True, default=str) + "\n").encode()
+    fd = os.open(Path(model_dir) / VALIDATIONS, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        os.write(fd, line)
+    finally:
+        os.close(fd)
+
+
+def guarantees(model_dir: str | Path, settings: MetaGLISSettings) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(validations whose bound covers ``settings``, all validations of the model), latest first."""
+    path = Path(model_dir) / VALIDATIONS
+    entries = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                entries.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # a torn line of a killed writer
+    entries.reverse()
+    return [e for e in entries if e.get("covers") == covered(settings)], entries
+
+
+def guarantee_lines(model_dir: str | Path, settings: MetaGLISSettings) -> list[str]:
+    """What calibrate says about the guarantee its settings have."""
+    matching, every = guarantees(model_dir, settings)
+    if not every:
+        return ["no guarantee: this model has not been validated (calib validate MODEL_DIR)"]
+    if not matching:
+        other = every[0]["covers"]
+        diff = ", ".join(f"{k}={other.get(k)!r}" for k, v in covered(settings).items() if other.get(k) != v)
+        return [f"no guarantee: the validations of this model do not cover these settings (validated with {diff})"]
+    lines = []
+    for entry in matching[:1]:
+        for name, bound in sorted(entry.get("bounds", {}).items()):
+            if bound is None:
+                lines.append(f"{name}: validated on {entry['m']} plants in {entry['validation']}, too few for a bound")
+            else:
+                lines.append(
+                    f"guarantee ({entry['validation']}): with confidence {1 - entry['delta']:.0%}, on a fraction "
+                    f"{1 - entry['alpha']:.0%} of plants {name.split(' vs ')[0]} is within Psi <= {bound:.4g} of "
+                    f"{name.split(' vs ')[1]}")
+    return lines
 
 
 def latent_design(embedding: Any, stored: StoredOptima, n: int, how: str, seed: int,
@@ -176,34 +250,6 @@ class CalibrationResult:
         }
 
 
-def training_theta_space(embedding: Any) -> Space | None:
-    """The theta box of the dataset the embedding was trained on, when recorded."""
-    space = getattr(embedding, "theta_space", None)
-    if isinstance(space, Space):
-        return space
-    if isinstance(space, list):
-        return Space.from_dicts(space)
-    return None
-
-
-def warn_if_outside(embedding: Any, theta: np.ndarray) -> str | None:
-    """Warn (and return the message) when theta lies outside the training distribution."""
-    space = training_theta_space(embedding)
-    if space is None or theta is None or len(theta) != space.dim:
-        return None
-    theta = np.asarray(theta, dtype=float)
-    outside = [
-        f"{v.name}={t:g} not in [{v.lower:g}, {v.upper:g}]"
-        for v, t in zip(space.variables, theta)
-        if not v.lower <= t <= v.upper
-    ]
-    if not outside:
-        return None
-    message = "theta lies outside the training distribution: " + "; ".join(outside)
-    warnings.warn(message, stacklevel=2)
-    return message
-
-
 def calibrate(
     family: Family,
     theta: np.ndarray,
@@ -213,20 +259,22 @@ def calibrate(
     experiment_seed: int = 0,
     method: str = "meta-glis",
     stored: StoredOptima | None = None,
+    training_theta: Space | None = None,
 ) -> CalibrationResult:
     """Run Meta-GLIS on plant ``theta`` of ``family`` and return the full history.
 
     ``stored``: the training optima, needed by the 'data' and 'nearest' initial designs.
+    A theta outside the training box (``training_theta``, default the family's) is calibrated
+    with a warning: the latent space was learned on other plants.
     """
-    theta = family.theta_space.check(theta, "theta")
+    theta = (training_theta or family.theta_space).check(theta, "theta", outside="warn")
     if int(embedding.latent_dim) < 1:
         raise ConfigError("the embedding has no latent dimensions")
-    names = list(getattr(embedding, "x_space", family.x_space).names)
+    names = list(embedding.x_space.names)
     if names != family.x_space.names:
         raise ConfigError(
             f"the model was trained on variables {names[:4]}... but the problem has {family.x_space.names[:4]}..."
         )
-    warn_if_outside(embedding, theta)
     if stored is None:
         stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
     z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
@@ -252,20 +300,28 @@ def save_calibration(
     model_dir: str | Path,
     experiment_seed: int,
     warning: str | None = None,
+    guarantee: list[str] | None = None,
 ) -> None:
+    """Write a calibration run directory (history, result with theta and best x, manifest)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    result.history.to_parquet(out / "history.parquet", index=False)
-    write_json(out / "result.json", {**result.to_dict(), "x_names": family.x_space.names})
-    write_manifest(
-        out,
-        "calibration",
-        settings=asdict(settings),
-        seeds={"glis": settings.seed, "experiment": experiment_seed},
-        problem=family.describe() if hasattr(family, "describe") else {"spec": family.spec},
-        inputs={"model_dir": str(model_dir)},
-        extra={"theta": np.asarray(theta).tolist(), "model_dir": str(model_dir), "warning": warning},
-    )
+    with DirLock(out, "calibration"):
+        if (out / "manifest.json").is_file():
+            raise DataError(f"{out} already holds a run; calibrations are never overwritten, use a new directory")
+        tmp = temp_file(out, "history.parquet")
+        result.history.to_parquet(tmp, index=False)
+        os.replace(tmp, out / "history.parquet")
+        write_json(out / "result.json", {**result.to_dict(), "x_names": family.x_space.names,
+                                         "theta": dict(zip(family.theta_space.names, np.asarray(theta).tolist())),
+                                         "guarantee": list(guarantee or [])})
+        write_manifest(
+            out,
+            "calibration",
+            settings=asdict(settings),
+            seeds={"glis": settings.seed, "experiment": experiment_seed},
+            problem=family.describe(),
+            inputs={"model_dir": str(model_dir)},
+            extra={"theta": np.asarray(theta).tolist(), "warning": warning},
+        )
 
 
 def theta_from_options(family: Family, values: Mapping[str, float] | None, vector: list[float] | None) -> np.ndarray:

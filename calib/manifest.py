@@ -55,13 +55,74 @@ def sha256_file(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def file_mode() -> int:
+    """The mode a new file gets under the user's umask (mkstemp's files are 0600 regardless)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def temp_file(directory: str | os.PathLike, name: str) -> str:
+    """A new temporary file beside ``name`` in ``directory``, with the user's umask applied."""
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.", suffix=".tmp")
+    os.fchmod(fd, file_mode())
+    os.close(fd)
+    return tmp
+
+
+class DirLock:
+    """Holds a run directory for this process: a second command writing it is refused.
+
+    An flock is released by the kernel when the process dies, so a killed run never leaves a
+    stale lock behind. The lock file names the holder's pid.
+    """
+
+    NAME = ".lock"
+
+    def __init__(self, directory: str | os.PathLike, what: str = "run"):
+        self.directory, self.what, self._fd = Path(directory), what, None
+
+    def acquire(self) -> "DirLock":
+        import fcntl
+
+        if self._fd is not None:
+            return self
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.directory / self.NAME, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise DataError(f"run directory {self.directory} is not writable: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise DataError(f"another {self.what} (process {holder}) is writing {self.directory}; wait for it or "
+                            "stop it first") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> "DirLock":
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write a file so that readers see either the old or the complete new content."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = temp_file(path.parent, path.name)
     try:
-        with os.fdopen(fd, "w") as fh:
+        with open(tmp, "w") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
@@ -130,3 +191,9 @@ def read_manifest(run_dir: str | os.PathLike, kind: str | None = None) -> dict[s
     if kind is not None and manifest.get("kind") != kind:
         raise DataError(f"{run_dir} holds a {manifest.get('kind')!r} run, expected a {kind!r} run")
     return manifest
+
+
+def model_dataset(manifest: Mapping[str, Any]) -> str | None:
+    """The training dataset a model manifest names (``inputs.dataset`` in models of calib 0.1)."""
+    inputs = manifest.get("inputs") or {}
+    return inputs.get("dataset_dir") or inputs.get("dataset")

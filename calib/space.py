@@ -149,13 +149,28 @@ class Space:
     def clip(self, x: np.ndarray) -> np.ndarray:
         return np.clip(np.asarray(x, dtype=float), self.lower, self.upper)
 
-    def check(self, x: np.ndarray, what: str = "x") -> np.ndarray:
-        """Validate the shape of a point (or a batch of points) and return it as floats."""
+    def check(self, x: np.ndarray, what: str = "x", outside: str = "error") -> np.ndarray:
+        """Validate a point (or a batch of points) and return it as floats: its shape, finite
+        values, and that it lies in the box (up to rounding). ``outside`` says what a point
+        beyond the box is: an ``"error"``, a ``"warn"``\ ing (a plant outside the training
+        distribution) or ``"allow"``\ ed (a generalisation check draws such plants on purpose)."""
         x = np.asarray(x, dtype=float)
         if x.shape[-1:] != (self.dim,):
             raise ConfigError(f"{what} has shape {x.shape}, expected (..., {self.dim})")
         if not np.all(np.isfinite(x)):
             raise ConfigError(f"{what} contains NaN or infinite values")
+        if outside not in ("error", "warn", "allow"):
+            raise ConfigError(f"outside must be 'error', 'warn' or 'allow', got {outside!r}")
+        if outside != "allow" and not np.all(self.contains(x, tol=1e-9)):
+            bad = np.atleast_2d(x)[~np.atleast_1d(self.contains(x, tol=1e-9))][0]
+            where = "; ".join(f"{v.name}={t:g} not in [{v.lower:g}, {v.upper:g}]"
+                              for v, t in zip(self.variables, bad) if not v.lower <= t <= v.upper)
+            message = f"{what} lies outside the box: {where}"
+            if outside == "error":
+                raise ConfigError(message)
+            import warnings
+
+            warnings.warn(message, stacklevel=2)
         return x
 
     def contains(self, x: np.ndarray, tol: float = 0.0) -> np.ndarray:

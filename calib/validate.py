@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -22,11 +22,12 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import pandas as pd
 
+from calib.calibrate import MetaGLIS, MetaGLISSettings, covered, latent_design, model_settings, record_validation
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
 from calib.dataset.executors import Crash, run_tasks
 from calib.errors import BoundError, ConfigError, DataError
 from calib.history import drive, frame as history_frame
-from calib.manifest import read_manifest, write_json, write_manifest
+from calib.manifest import DirLock, model_dataset, read_manifest, write_json, write_manifest
 from calib.problems import cached_family
 from calib.problems.base import BaseFamily, Family
 from calib.space import Space, fingerprint
@@ -39,39 +40,41 @@ LATENT_PREFIX = "meta-glis"
 class ValidationSettings:
     """What a validation run does. Frozen; serialised into the manifest."""
 
-    plants: int = 100
-    """m, the number of validation plants drawn from p(theta)."""
+    plants: int = 200
+    """m, the number of validation plants drawn from p(theta) (the bound at alpha 0.1 and delta 0.05
+    needs m >= 185)."""
     seed: int = 1000
     """Seed of the validation plants' theta draw; must differ from the training sweep's seed."""
     alpha: float = 0.1
     """1 - alpha is the probability level of the guarantee."""
     delta: float = 0.05
     """Confidence: the guarantee holds with probability at least 1 - delta over the validation set."""
-    budget: int = 100
-    """Experiments per plant for latent methods (Meta-GLIS) and the meta-learning baselines."""
-    glis_budget: int = 100
-    """Experiments per plant for GLIS in x."""
+    budget: int | None = None
+    """Experiments per plant for latent methods (Meta-GLIS) and the meta-learning baselines
+    (None: the model's Meta-GLIS budget)."""
+    glis_budget: int | None = None
+    """Experiments per plant for GLIS in x (None: ``budget``)."""
     reference: str = "de"
     """Name of the reference optimiser in x."""
     reference_budget: int = 4000
     """Experiments per plant for the reference optimiser (large: it stands in for the optimum)."""
     methods: tuple[str, ...] = ("meta-glis", "glis")
     """Methods besides the reference; see :data:`METHODS`."""
-    n_initial: int = 6
-    """Initial latent points of Meta-GLIS (the paper's 6)."""
-    initial: str = "data"
-    """Meta-GLIS's initial design: 'data', 'nearest' or 'lhs' (see MetaGLISSettings.initial);
-    the method 'meta-glis-lhs' is the paper's Meta-GLIS (Latin hypercube, untransformed f)."""
-    transform: str = "log"
-    """What every GLIS here (in x and in z) interpolates: 'log' or 'none' (see GLISSettings)."""
+    n_initial: int | None = None
+    """Initial latent points of Meta-GLIS (None: the model's)."""
+    initial: str | None = None
+    """Meta-GLIS's initial design: 'data', 'nearest' or 'lhs' (see MetaGLISSettings.initial; None:
+    the model's); the method 'meta-glis-lhs' is the paper's Meta-GLIS (Latin hypercube, untransformed f)."""
+    transform: str | None = None
+    """What every GLIS here (in x and in z) interpolates: 'log' or 'none' (None: the model's)."""
     glis_n_initial: int | None = None
     """Initial design of GLIS in x, warm start included (None: GLIS's default 2 n)."""
-    delta_glis: float = 0.1
-    """GLIS exploration weight delta, for GLIS in x and in z (0.1 Rosenbrock, 0.5 MPC)."""
-    rbf_epsilon: float = 1.0
-    """GLIS RBF shape parameter (1.0 Rosenbrock, 0.5 MPC)."""
+    delta_glis: float | None = None
+    """GLIS exploration weight delta, for GLIS in x and in z (None: the model's)."""
+    rbf_epsilon: float | None = None
+    """GLIS RBF shape parameter, in x and in z (None: the model's)."""
     extra_models: tuple[str, ...] = ()
-    """Further model directories searched by the same Meta-GLIS (method name meta-glis[kind])."""
+    """Further model directories searched in their latent spaces (``[how=]DIR``; method name ``how[DIR name]``)."""
     floor_budget: int = 20000
     """Experiments of differential evolution in a latent space for its floor (``floor=MODEL``)."""
     require_bound: bool = True
@@ -81,6 +84,8 @@ class ValidationSettings:
     beyond it (a generalisation check); 0 draws them from p(theta)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "methods", tuple(self.methods))
+        object.__setattr__(self, "extra_models", tuple(str(e) for e in self.extra_models))
         if self.plants < 1:
             raise ConfigError(f"plants must be >= 1, got {self.plants}")
         unknown = [m for m in self.methods if m not in METHODS]
@@ -88,16 +93,31 @@ class ValidationSettings:
             raise ConfigError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
         if self.reference in self.methods:
             raise ConfigError(f"{self.reference!r} is the reference already; do not list it among the methods")
-        from calib.calibrate import INITIAL_DESIGNS
-
-        if self.initial not in INITIAL_DESIGNS:
-            raise ConfigError(f"initial must be one of {list(INITIAL_DESIGNS)}, got {self.initial!r}")
-        if self.transform not in ("none", "log"):
-            raise ConfigError(f"transform must be 'none' or 'log', got {self.transform!r}")
         extra_searches(self.extra_models)
         for name in ("budget", "glis_budget", "reference_budget"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.resolved:
+            self.calibration()  # checks initial, transform, n_initial against budget
+
+    @property
+    def resolved(self) -> bool:
+        """Whether every Meta-GLIS setting is given (else they come from the model)."""
+        return None not in (self.budget, self.n_initial, self.initial, self.transform, self.delta_glis, self.rbf_epsilon)
+
+    def with_calibration(self, model: MetaGLISSettings) -> "ValidationSettings":
+        """These settings with the ones left None taken from the model's Meta-GLIS settings."""
+        pick = lambda mine, theirs: theirs if mine is None else mine  # noqa: E731
+        budget = pick(self.budget, model.budget)
+        return replace(self, budget=budget, glis_budget=pick(self.glis_budget, budget),
+                       n_initial=pick(self.n_initial, model.n_initial), initial=pick(self.initial, model.initial),
+                       transform=pick(self.transform, model.transform), delta_glis=pick(self.delta_glis, model.delta),
+                       rbf_epsilon=pick(self.rbf_epsilon, model.rbf_epsilon))
+
+    def calibration(self, seed: int = 0) -> MetaGLISSettings:
+        """The Meta-GLIS settings this validation runs (the ones its bound covers)."""
+        return MetaGLISSettings(budget=self.budget, n_initial=min(self.n_initial, self.budget), initial=self.initial,
+                                transform=self.transform, delta=self.delta_glis, rbf_epsilon=self.rbf_epsilon, seed=seed)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -135,13 +155,9 @@ def _glis_x(ctx: Context, x0: np.ndarray | None = None):
 
 def _meta_glis(ctx: Context, embedding: Any, paper: bool = False):
     """Meta-GLIS with the validation's settings, or (``paper``) exactly as the paper has it."""
-    from calib.calibrate import MetaGLIS, MetaGLISSettings, latent_design
-
-    s = ctx.settings
-    settings = MetaGLISSettings(
-        budget=s.budget, n_initial=min(s.n_initial, s.budget), initial="lhs" if paper else s.initial,
-        transform="none" if paper else s.transform, delta=s.delta_glis, rbf_epsilon=s.rbf_epsilon, seed=ctx.seed,
-    )
+    settings = ctx.settings.calibration(ctx.seed)
+    if paper:
+        settings = replace(settings, initial="lhs", transform="none")
     z0 = latent_design(embedding, ctx.stored, settings.n_initial, settings.initial, ctx.seed, ctx.theta)
     return MetaGLIS(embedding, settings, z0=z0)
 
@@ -360,6 +376,12 @@ def validate(
     A plant whose worker process dies on every attempt is reported after the others are saved
     (DataError); rerunning the same command retries it.
     """
+    with DirLock(out_dir, "validation"):
+        return _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress,
+                         thetas)
+
+
+def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress, thetas):
     model_dir = Path(model_dir)
     if settings.require_bound and order_statistic_index(settings.plants, settings.alpha, settings.delta) > settings.plants:
         need = minimum_validation_size(settings.alpha, settings.delta)
@@ -368,12 +390,14 @@ def validate(
             f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha)"
         )
     model_manifest = read_manifest(model_dir, "model")
+    # The bound is about the settings calibrate runs: by default the ones stored with the model.
+    settings = settings.with_calibration(model_settings(model_dir))
     spec = dict(problem or model_manifest.get("problem", {}).get("spec") or {})
     if not spec:
         raise DataError(f"{model_dir} does not record its problem; pass --problem")
     family = cached_family(spec)
     if dataset_dir is None:
-        dataset_dir = model_manifest.get("inputs", {}).get("dataset_dir") or model_manifest.get("inputs", {}).get("dataset")
+        dataset_dir = model_dataset(model_manifest)
     if dataset_dir is not None and not Path(dataset_dir).is_dir():
         dataset_dir = None
     if dataset_dir is not None:
@@ -389,7 +413,7 @@ def validate(
         thetas = sample_outside(family.theta_space, settings.plants, settings.seed, settings.outside)
     elif thetas is None:
         thetas = family.sample_theta(settings.plants, settings.seed)
-    thetas = family.theta_space.check(np.atleast_2d(thetas), "theta")
+    thetas = family.theta_space.check(np.atleast_2d(thetas), "theta", outside="allow")
     if len(thetas) != settings.plants:
         raise ConfigError(f"{len(thetas)} theta rows given for {settings.plants} plants")
 
@@ -420,7 +444,7 @@ def validate(
         problem=family.describe(),
         inputs={"model_dir": str(model_dir), "dataset_dir": None if dataset_dir is None else str(dataset_dir),
                 "model_sha256": model_sha},
-        extra={"fingerprint": key, "reference": settings.reference},
+        extra={"fingerprint": key, "reference": settings.reference, "covers": covered(settings.calibration())},
     )
     plants = pd.DataFrame({"plant": np.arange(settings.plants)})
     for j, name in enumerate(family.theta_space.names):
@@ -470,12 +494,15 @@ def sample_outside(space: Space, n: int, seed: int, fraction: float) -> np.ndarr
 
 
 def _model_sha256(model_dir: Path) -> str:
-    """Checksum of a model's fitted content (model.json and weights, not its manifest)."""
+    """Checksum of a model's fitted content (model.json, weights, its Meta-GLIS settings; not its
+    manifest nor the list of its validations)."""
     import hashlib
+
+    from calib.calibrate import VALIDATIONS
 
     h = hashlib.sha256()
     for path in sorted(model_dir.iterdir()):
-        if path.is_file() and path.name != "manifest.json" and not path.name.startswith("."):
+        if path.is_file() and path.name not in ("manifest.json", VALIDATIONS) and not path.name.startswith("."):
             h.update(path.name.encode())
             h.update(path.read_bytes())
     return h.hexdigest()
@@ -541,4 +568,11 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
                 entry["error"] = str(exc)
             bounds[f"{lm} vs {om}"] = entry
     write_json(out / "bounds.json", bounds)
+    model_dir = manifest.get("inputs", {}).get("model_dir")
+    if model_dir and Path(model_dir).is_dir() and manifest.get("covers") is not None:
+        record_validation(model_dir, {
+            "validation": str(out.resolve()), "covers": manifest["covers"], "m": int(len(wide)),
+            "alpha": s["alpha"], "delta": s["delta"], "model_sha256": manifest["inputs"].get("model_sha256"),
+            "bounds": {name: (e["bound"] or {}).get("bound") for name, e in bounds.items()},
+        })
     return bounds

@@ -28,10 +28,12 @@ def train(
     restarts: Annotated[Optional[int], typer.Option(help="Short independent starts; the best one is trained on. Default 4 (1: a single start).")] = None,
     threads: Annotated[Optional[int], typer.Option(help="Torch CPU threads while training. Default 1 (fastest for these small batches); 0: torch's default.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the weights, the instance split and the batch order.")] = 0,
+    calibration: Annotated[Optional[list[str]], typer.Option("--calibration", help="Meta-GLIS setting stored with the model, key=value (repeatable): budget, n_initial, initial, delta, rbf_epsilon, transform, log_offset, seed. calib calibrate and calib validate use them by default.")] = None,
 ) -> None:
     """Train an embedding (autoencoder, linear decoder or PCA) on the best points of a meta-dataset."""
-    from calib.embed import train_model
     from calib.errors import ConfigError
+    from calib.pipeline import train as train_model
+    from calib.problems import parse_options
 
     values: dict = {"latent_dim": latent_dim, "lam": lam, "seed": seed}
     optional = {"epochs": epochs, "batch_instances": batch_instances, "lr": lr, "lr_final": lr_final,
@@ -52,7 +54,9 @@ def train(
         def on_epoch(epoch: int, total: int, train_loss: float, val_loss: float) -> None:
             bar.update(task, completed=epoch, total=total, status=f"train loss {train_loss:.3g} val {val_loss:.3g}")
 
-        emb, report = train_model(dataset_dir, out, kind=kind, settings=values, callback=on_epoch)
+        model = train_model(dataset_dir, out, kind=kind, settings=values, callback=on_epoch,
+                            calibration=parse_options(calibration))
+    emb, report = model.embedding, model.report
     line = f"{kind} n_z={emb.latent_dim}"
     if "final_train_loss" in report:
         line += (f": best epoch {report['best_epoch']} of {report['epochs_run']}, train loss {report['final_train_loss']:.4g}, "

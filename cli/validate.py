@@ -7,42 +7,47 @@ from typing import Annotated, Optional
 
 import typer
 
+from calib.validate import ValidationSettings
 from calib_cli.common import progress_bar, user_errors
+
+DEFAULTS = ValidationSettings()
+"""The library's defaults are the command's."""
 
 
 @user_errors
 def validate(
     model_dir: Annotated[Path, typer.Argument(help="Model directory written by `calib train`.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Validation run directory (re-run the same command to resume).")],
-    plants: Annotated[int, typer.Option("--plants", "-m", help="Number m of new validation plants drawn from p(theta) (the bound at alpha 0.1, delta 0.05 needs m >= 185).")] = 200,
-    seed: Annotated[int, typer.Option(help="Seed of the validation plants; must differ from the training sweep's seed.")] = 1000,
-    alpha: Annotated[float, typer.Option(help="The guarantee holds with probability 1 - alpha per new plant.")] = 0.1,
-    delta: Annotated[float, typer.Option(help="...and with confidence 1 - delta over the validation set.")] = 0.05,
-    budget: Annotated[int, typer.Option(help="Experiments per plant for Meta-GLIS and the meta-learning baselines.")] = 100,
-    glis_budget: Annotated[int, typer.Option(help="Experiments per plant for GLIS in the full space x.")] = 100,
-    reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = "de",
-    reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = 4000,
+    plants: Annotated[int, typer.Option("--plants", "-m", help="Number m of new validation plants drawn from p(theta) (the bound at alpha 0.1, delta 0.05 needs m >= 185).")] = DEFAULTS.plants,
+    seed: Annotated[int, typer.Option(help="Seed of the validation plants; must differ from the training sweep's seed.")] = DEFAULTS.seed,
+    alpha: Annotated[float, typer.Option(help="The guarantee holds with probability 1 - alpha per new plant.")] = DEFAULTS.alpha,
+    delta: Annotated[float, typer.Option(help="...and with confidence 1 - delta over the validation set.")] = DEFAULTS.delta,
+    budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for Meta-GLIS and the meta-learning baselines (default: the model's Meta-GLIS budget).")] = None,
+    glis_budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for GLIS in the full space x (default: --budget).")] = None,
+    reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = DEFAULTS.reference,
+    reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = DEFAULTS.reference_budget,
     method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis, meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
-    extra_model: Annotated[Optional[list[Path]], typer.Option("--extra-model", help="Another model directory searched by the same Meta-GLIS (repeatable).")] = None,
+    extra_model: Annotated[Optional[list[str]], typer.Option("--extra-model", help="Another model directory searched in its latent space, [how=]DIR (how: meta-glis, floor, nelder-mead, de, cmaes, random; repeatable). Named by its directory.")] = None,
     dataset: Annotated[Optional[Path], typer.Option(help="Training dataset (for stored-optima baselines); defaults to the model's.")] = None,
-    n_initial: Annotated[int, typer.Option(help="Initial latent points of Meta-GLIS.")] = 6,
-    initial: Annotated[str, typer.Option(help="Meta-GLIS's initial latent points: data (encoded representative training optima), nearest (those of the plants nearest in theta) or lhs (a Latin hypercube).")] = "data",
-    transform: Annotated[str, typer.Option(help="What every GLIS interpolates: log (log of f above its best, resolves the bottom) or none (f, as in the paper).")] = "log",
-    glis_delta: Annotated[float, typer.Option(help="GLIS exploration weight in x and z.")] = 0.1,
-    rbf_epsilon: Annotated[float, typer.Option(help="GLIS RBF shape parameter.")] = 1.0,
+    n_initial: Annotated[Optional[int], typer.Option(help="Initial latent points of Meta-GLIS (default: the model's).")] = None,
+    initial: Annotated[Optional[str], typer.Option(help="Meta-GLIS's initial latent points: data, nearest or lhs (default: the model's).")] = None,
+    transform: Annotated[Optional[str], typer.Option(help="What every GLIS interpolates: log or none (default: the model's).")] = None,
+    glis_delta: Annotated[Optional[float], typer.Option(help="GLIS exploration weight in x and z (default: the model's).")] = None,
+    rbf_epsilon: Annotated[Optional[float], typer.Option(help="GLIS RBF shape parameter (default: the model's).")] = None,
     workers: Annotated[int, typer.Option(help="Parallel worker processes (0: all cores).")] = 0,
     scheduler: Annotated[Optional[str], typer.Option(help="Run the plants on an existing Dask cluster at this address, e.g. tcp://host:8786 (the model and dataset directories must be readable there).")] = None,
     dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many worker processes.")] = None,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="Run even when m is too small for the bound (report the gaps only).")] = False,
 ) -> None:
     """Validate a latent space on m new plants: Psi, its empirical CDF and the bound of Theorem 1."""
-    from calib.validate import ValidationSettings, validate as run_validation
+    from calib.manifest import read_manifest
+    from calib.validate import validate as run_validation
 
     settings = ValidationSettings(
         plants=plants, seed=seed, alpha=alpha, delta=delta, budget=budget, glis_budget=glis_budget,
-        reference=reference, reference_budget=reference_budget, methods=tuple(method or ("meta-glis", "glis")),
+        reference=reference, reference_budget=reference_budget, methods=tuple(method or DEFAULTS.methods),
         n_initial=n_initial, initial=initial, transform=transform, delta_glis=glis_delta, rbf_epsilon=rbf_epsilon,
-        extra_models=tuple(str(p) for p in extra_model or ()), require_bound=not no_bound,
+        extra_models=tuple(extra_model or ()), require_bound=not no_bound,
     )
     with progress_bar() as bar:
         task = bar.add_task("validation plants", total=plants, status="")
@@ -56,4 +61,7 @@ def validate(
         else:
             typer.echo(f"{name}: Psi_(k*) = {b['bound']:.4g} (k* = {b['k_star']} of m = {b['m']}, eps_m = {b['eps_m']:.4g}); "
                        f"empirical {1 - alpha:.0%} quantile {b['empirical_quantile']:.4g}")
+    covers = read_manifest(out, "validation")["covers"]
+    typer.echo("the bound covers Meta-GLIS with " + ", ".join(f"{k}={v}" for k, v in covers.items())
+               + " (calib calibrate uses the model's settings by default)")
     typer.echo(f"results in {out}")

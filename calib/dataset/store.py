@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from calib.errors import DataError
-from calib.manifest import MANIFEST, read_manifest, write_manifest
+from calib.manifest import MANIFEST, DirLock, read_manifest, temp_file, write_manifest
 
 JOURNAL = "journal.jsonl"
-LOCK = ".lock"
+LOCK = DirLock.NAME
 PLAN = "plan.parquet"
 PARTS = "parts"
 
@@ -100,9 +100,11 @@ class RunStore:
         another kind of run, a different sweep, or (with ``resume=False``) any finished plant.
         """
         new = {"problem": dict(problem), "plan": plan.describe(), "settings": dict(settings), "seeds": dict(seeds)}
+        # Lock first: a sweep starting at the same moment must be refused for what it is, not for
+        # the half-written directory of the other.
+        self.lock()
         if (self.run_dir / MANIFEST).is_file():
             old = read_manifest(self.run_dir, kind="dataset")
-            self.lock()
             old_part = {key: old.get(key, {}) for key in COMPARED}
             # Where a table plan was read from does not matter, its content (fingerprint) does.
             old_part["plan"] = {k: v for k, v in dict(old_part["plan"]).items() if k != "source"}
@@ -128,7 +130,6 @@ class RunStore:
         if self.run_dir.exists() and any(p.name != LOCK for p in self.run_dir.iterdir()):
             raise DataError(f"{self.run_dir} exists, is not empty and holds no dataset manifest; use another --out directory")
         self._ensure_writable()
-        self.lock()
         tmp = self._tmp_path(self.run_dir, PLAN)
         plan.to_frame().to_parquet(tmp, index=False)
         os.replace(tmp, self.run_dir / PLAN)
@@ -137,37 +138,14 @@ class RunStore:
         return False
 
     def lock(self) -> None:
-        """Hold the run directory for this process; a second sweep into it is refused.
-
-        An flock is released by the kernel when the process dies, so a killed run never
-        leaves a stale lock behind.
-        """
-        import fcntl
-
-        if getattr(self, "_lock_fd", None) is not None:
-            return
-        try:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise DataError(f"run directory {self.run_dir} is not writable: {exc.strerror or exc}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-            os.close(fd)
-            raise DataError(
-                f"another sweep (process {holder}) is writing {self.run_dir}; wait for it or stop it first"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._lock_fd = fd
+        """Hold the run directory for this process; a second sweep into it is refused."""
+        if getattr(self, "_lock", None) is None:
+            self._lock = DirLock(self.run_dir, "sweep").acquire()
 
     def unlock(self) -> None:
-        fd = getattr(self, "_lock_fd", None)
-        if fd is not None:
-            os.close(fd)  # closing the descriptor releases the flock
-            self._lock_fd = None
+        if getattr(self, "_lock", None) is not None:
+            self._lock.release()
+            self._lock = None
 
     def _ensure_writable(self) -> None:
         try:
@@ -242,9 +220,7 @@ class RunStore:
 
     # --- parts --------------------------------------------------------------------------------
     def _tmp_path(self, directory: Path, name: str) -> str:
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.", suffix=".tmp")
-        os.close(fd)
-        return tmp
+        return temp_file(directory, name)
 
     def write_part(self, instance: int, frame: Any, name: str | None = None) -> Path:
         """Write one plant's rows atomically; on failure no part (and no temp file) is left."""

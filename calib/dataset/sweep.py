@@ -127,6 +127,10 @@ class SweepSummary:
     def rate(self) -> float:
         return self.evaluations / self.seconds if self.seconds > 0 else 0.0
 
+    @property
+    def path(self) -> Path:
+        return self.run_dir
+
 
 def run_sweep(
     problem: str | Mapping[str, Any] | Any,

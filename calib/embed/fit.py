@@ -98,11 +98,14 @@ def train_model(dataset_dir: str | Path, output_dir: str | Path, kind: str = "au
 
     Returns the embedding and its reconstruction report (also stored in model.json).
     """
+    from calib.embed.view import latent_view, save_view
+
     frame, space, manifest = read_dataset(dataset_dir)
     emb = fit_embedding(frame, space, kind=kind, settings=settings, callback=callback)
     report = reconstruction_report(emb, frame)
     emb.save(output_dir, problem=manifest.get("problem"),
-             inputs={"dataset": str(Path(dataset_dir).resolve()), "dataset_dir": str(Path(dataset_dir).resolve()),
+             inputs={"dataset_dir": str(Path(dataset_dir).resolve()),
                      "dataset_created": manifest.get("created"), "dataset_transfer": manifest.get("transfer")},
              summary=report)
+    save_view(output_dir, latent_view(emb, frame))
     return emb, report

@@ -279,7 +279,7 @@ class CartPoleFamily(BaseFamily):
         from calib.loop import run_experiment
 
         x = self.x_space.check(np.asarray(x, float), "x")
-        theta = self.theta_space.check(np.asarray(theta, float), "theta")
+        theta = self.theta_space.check(np.asarray(theta, float), "theta", outside="allow")
         design = self.design(x, theta)
         return run_experiment(self.plant(theta), design, self.reference(), self.settings, self.timing, seed)
 

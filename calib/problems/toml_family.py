@@ -306,7 +306,7 @@ class TomlFamily(BaseFamily):
         from calib.loop import Reference, run_experiment
 
         x = self.x_space.check(np.asarray(x, float), "x")
-        theta = self.theta_space.check(np.asarray(theta, float), "theta")
+        theta = self.theta_space.check(np.asarray(theta, float), "theta", outside="allow")
         design, y_op = self.design(x, theta)
         # Set-points in deviations from the operating point, like the plant outputs the loop sees.
         profiles = [[(t, v - y0) for t, v in p] for p, y0 in zip(self.profiles, y_op)]

@@ -63,11 +63,8 @@ def build_sections(root: str | os.PathLike) -> tuple[list[S.Section], list[str],
     # A validation names its model and dataset: draw them too when they live elsewhere.
     runs += sorted(linked_runs(runs), key=lambda r: ORDER.get(r.kind, 99))
     ctx = S.Context(runs=runs)
-    sections: list[S.Section] = []
-    # Datasets first, so model sections can reuse the frames they loaded.
-    order = sorted(range(len(runs)), key=lambda i: runs[i].kind != "dataset")
     built: dict[int, S.Section] = {}
-    for i in order:
+    for i in range(len(runs)):
         run = runs[i]
         builder = S.BUILDERS.get(run.kind, S.generic_section)
         try:

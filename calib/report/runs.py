@@ -103,17 +103,8 @@ def find_runs(root: str | os.PathLike) -> list[Run]:
     return runs
 
 
-def same_path(a: str | os.PathLike | None, b: Path) -> bool:
-    if not a:
-        return False
-    try:
-        return Path(a).resolve() == b.resolve()
-    except OSError:
-        return False
-
-
 LINK_KEYS = ("model_dir", "dataset_dir", "dataset")
-"""Manifest inputs naming the runs a run was made from."""
+"""Manifest inputs naming the runs a run was made from (``dataset``: models of calib before 0.2)."""
 
 
 def linked_runs(runs: list[Run]) -> list[Run]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,10 +17,9 @@ import pyarrow as pa
 
 from calib.bounds import performance_gap
 from calib.errors import CalibError
-from calib.manifest import read_manifest
 from calib.report import figdata as D
 from calib.report import figures as F
-from calib.report.runs import Run, same_path
+from calib.report.runs import Run
 
 MAX_SCATTER = 2000
 """Points per scatter cloud: keeps a 100-plant page well under 10 MB."""
@@ -67,10 +65,9 @@ class Section:
 
 @dataclass
 class Context:
-    """Shared between sections: colours, the datasets already loaded (for latent figures)."""
+    """Shared between sections: colours and the runs of the page."""
 
     colours: F.Colours = field(default_factory=F.Colours)
-    datasets: dict[Path, tuple[pd.DataFrame, Any]] = field(default_factory=dict)
     runs: list[Run] = field(default_factory=list)
 
 
@@ -142,7 +139,6 @@ def dataset_section(run: Run, ctx: Context, sid: str) -> Section:
         sec.notes.append("This dataset run has no rows yet (no Parquet data found): run `calib dataset` to fill it.")
         return sec
     variables = x_variables(run, frame)
-    ctx.datasets[run.path.resolve()] = (frame, variables)
     ok = frame["ok"].astype(bool) if "ok" in frame else pd.Series(True, index=frame.index)
     per = frame.groupby("instance").size() if "instance" in frame else pd.Series([len(frame)])
     failed = frame[~ok]
@@ -179,30 +175,6 @@ def dataset_section(run: Run, ctx: Context, sid: str) -> Section:
 # --------------------------------------------------------------------------------------------
 
 
-def _dataset_for(run: Run, ctx: Context, keys: Sequence[str] = ("dataset", "dataset_dir")) -> tuple[pd.DataFrame, list] | None:
-    inputs = run.manifest.get("inputs") or {}
-    for key in keys:
-        path = inputs.get(key) or run.manifest.get(key)
-        if not path:
-            continue
-        for known, value in ctx.datasets.items():
-            if same_path(path, known):
-                return value
-        p = Path(path)
-        if p.is_dir() and (p / "manifest.json").is_file():
-            try:
-                sub = Run(p, "dataset", read_manifest(p, "dataset"), str(p))
-            except CalibError:
-                continue
-            frame = load_dataset_frame(sub)
-            if frame is not None and not frame.empty:
-                value = (frame, x_variables(sub, frame))
-                ctx.datasets[p.resolve()] = value
-                return value
-    datasets = list(ctx.datasets.values())
-    return datasets[0] if len(datasets) == 1 else None
-
-
 def model_section(run: Run, ctx: Context, sid: str) -> Section:
     sec = Section(sid, f"Latent space ({run.label})", run)
     meta = run.json("model.json")
@@ -223,53 +195,31 @@ def model_section(run: Run, ctx: Context, sid: str) -> Section:
     if curves:
         sec.add(F.lines_figure("Training loss", {f"{k} loss": v for k, v in curves.items()}, "epoch", "weighted reconstruction loss",
                                "Loss per epoch on the training and held-out instances.", ctx.colours))
-    try:
-        from calib.embed import embedding_summary, load_embedding
+    from calib.embed.view import load_view
 
-        emb = load_embedding(run.path)
-    except (CalibError, ImportError, OSError) as exc:
-        sec.notes.append(f"The embedding could not be loaded, so the latent-space figures are missing: {exc}")
+    view = load_view(run.path)
+    space = meta.get("x_space")
+    if view is None or not isinstance(space, list):
+        sec.notes.append("This model was trained before calib stored its latent views (latent_view.npz): "
+                         "train it again to see the latent-space figures.")
         return sec
-    variables = emb.x_space.to_dicts()
-    data = _dataset_for(run, ctx)
-    if data is None:
-        sec.notes.append("The training dataset was not found (neither in this report's directory nor at the path in the "
-                         "model's manifest): encoded optima and the data projections are missing.")
-        summary = (meta.get("summary") or {}).get("rmse_best_per_coordinate")
-        if isinstance(summary, dict):
-            span = emb.x_space.upper - emb.x_space.lower
-            err = np.array([summary.get(n, np.nan) for n in emb.x_space.names], float) / span
-            sec.add(F.bar_figure("Reconstruction error per coordinate", emb.x_space.names, err, "RMS error / range",
-                                 "From the model's own summary (held-out instance optima).", ".1%"))
-    else:
-        frame, _ = data
-        try:
-            latent_figures(sec, emb, frame, variables, ctx, embedding_summary)
-        except CalibError as exc:
-            sec.notes.append(f"The latent-space figures could not be drawn from the dataset: {exc}")
-    if kind in ("linear", "linear-sigmoid") and hasattr(emb, "normalised_decoder_matrix"):
-        A = np.asarray(emb.normalised_decoder_matrix(), float)
-        sec.add(F.heatmap_figure("Normalised columns of the linear decoder A", A, [f"z{l + 1}" for l in range(A.shape[1])],
-                                 emb.x_space.names, "Each column of A (box coordinates) scaled to unit length: which "
+    latent_figures(sec, view, space, ctx)
+    if "A" in view:
+        names = [v["name"] for v in space]
+        sec.add(F.heatmap_figure("Normalised columns of the linear decoder A", view["A"],
+                                 [f"z{l + 1}" for l in range(view["A"].shape[1])], names,
+                                 "Each column of A (box coordinates) scaled to unit length: which "
                                  "hyperparameters each latent coordinate moves."))
     return sec
 
 
-def latent_figures(sec: Section, emb: Any, frame: pd.DataFrame, variables: list[dict], ctx: Context, summary_fn: Any) -> None:
-    cols = ["x." + n for n in emb.x_space.names]
-    missing = [c for c in cols if c not in frame]
-    if missing:
-        sec.notes.append(f"The dataset lacks columns {missing[:4]} of the model: latent figures skipped.")
-        return
-    ok = frame["ok"].astype(bool) if "ok" in frame else pd.Series(True, index=frame.index)
-    best = frame[ok & (frame["rank"] == 0)] if "rank" in frame else frame[ok]
-    X = best[cols].to_numpy(float)
-    keep = D.downsample(len(X), MAX_SCATTER)
-    X, fbest = X[keep], best["f"].to_numpy(float)[keep] if "f" in best else np.zeros(len(keep))
-    Z = emb.encode(X)
+def latent_figures(sec: Section, view: Mapping[str, np.ndarray], variables: list[dict], ctx: Context) -> None:
+    """The stored latent views (calib.embed.view) of a model."""
+    names = [v["name"] for v in variables]
+    X, fbest, Z = view["X"], view["f"], view["Z"]
     nz = Z.shape[1]
     zc = np.log10(np.maximum(fbest - fbest.min(), 0) + 1) if D.use_log_axis([fbest]) else fbest
-    marker = {"size": 5, "color": F._list(zc), "colorscale": "Viridis", "showscale": True,
+    marker = {"size": 5, "color": zc.tolist(), "colorscale": "Viridis", "showscale": True,
               "colorbar": {"title": {"text": "log10 f*" if D.use_log_axis([fbest]) else "f*"}}}
     zn = [f"z{i + 1}" for i in range(nz)]
     if nz >= 2:
@@ -281,24 +231,20 @@ def latent_figures(sec: Section, emb: Any, frame: pd.DataFrame, variables: list[
         sec.add(F.scatter_pairs("Training optima in the latent space", [(0, 1)], ["z1", "f*"],
                                 [("encoded optima", np.c_[Z[:, 0], fbest], {"size": 5})],
                                 f"The best point of each of {len(Z)} training instances, encoded, against its value."))
-    from scipy.stats import qmc
-
-    Zs = qmc.Sobol(nz, seed=0).random(1024)
-    Xd = emb.decode(Zs)
-    spread = np.std(emb.x_space.to_unit(X), axis=0)
-    pairs = D.coordinate_pairs(emb.x_space.names, spread)
+    lower = np.array([v["lower"] for v in variables], float)
+    upper = np.array([v["upper"] for v in variables], float)
+    spread = np.std((X - lower) / (upper - lower), axis=0)
+    pairs = D.coordinate_pairs(names, spread)
     if pairs:
         logs = [bool(v.get("log")) for v in variables]
-        ranges = [(float(v["lower"]), float(v["upper"])) for v in variables]
         sec.add(F.scatter_pairs(
-            "Decoded manifold against the data", pairs, emb.x_space.names,
-            [("decoded z (Sobol sample)", Xd, {"size": 3, "color": F.PALETTE[3], "opacity": 0.5}),
+            "Decoded manifold against the data", pairs, names,
+            [("decoded z (Sobol sample)", view["Xd"], {"size": 3, "color": F.PALETTE[3], "opacity": 0.5}),
              ("training optima", X, {"size": 4, "color": F.PALETTE[0]})],
-            "Projections onto the most varied pairs of variables: 1024 latent points decoded, and the training optima.",
-            ranges=ranges, logs=logs))
-    s = summary_fn(emb, X)
-    sec.add(F.bar_figure("Reconstruction error per coordinate", s["names"], np.asarray(s["rmse_normalised"]), "RMS error / range",
-                         f"decode(encode(x)) - x over {s['n_points']} training optima, as a fraction of each variable's range.", ".1%"))
+            f"Projections onto the most varied pairs of variables: {len(view['Xd'])} latent points decoded, and the "
+            "training optima.", ranges=list(zip(lower.tolist(), upper.tolist())), logs=logs))
+    sec.add(F.bar_figure("Reconstruction error per coordinate", names, view["rmse_normalised"], "RMS error / range",
+                         f"decode(encode(x)) - x over {len(X)} training optima, as a fraction of each variable's range.", ".1%"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,7 +282,7 @@ def calibration_section(run: Run, ctx: Context, sid: str) -> Section:
     if len(zcols) >= 2:
         Z = h[zcols].to_numpy(float)
         pairs = [(i, j) for i in range(len(zcols)) for j in range(i + 1, len(zcols))][:3]
-        marker = {"size": 7, "color": F._list(h["eval"].to_numpy(float) + 1), "colorscale": "Viridis", "showscale": True,
+        marker = {"size": 7, "color": (h["eval"].to_numpy(float) + 1).tolist(), "colorscale": "Viridis", "showscale": True,
                   "colorbar": {"title": {"text": "evaluation"}}}
         sec.add(F.scatter_pairs("Latent points tried", pairs, [f"z{i + 1}" for i in range(len(zcols))], [("experiments", Z, marker)],
                                 "Each experiment's latent point, coloured by when it was tried.", ranges=[(0, 1)] * len(zcols)))

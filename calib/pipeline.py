@@ -1,0 +1,186 @@
+"""The pipeline as functions: ``calib.sweep``, ``calib.train``, ``calib.calibrate_plant``,
+``calib.validate_model``, ``calib.render_report``.
+
+One convention for every stage: inputs are run directories (a path, or the result object of the
+stage that wrote it), settings are the stage's settings object or a mapping of its fields
+(unknown keys rejected), and each returns a result object whose ``path`` is the run directory
+it wrote. The CLI commands call these functions.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from calib.calibrate import (
+    CalibrationResult,
+    MetaGLISSettings,
+    guarantee_lines,
+    model_settings,
+    save_model_settings,
+)
+from calib.errors import ConfigError, DataError
+from calib.manifest import model_dataset, read_manifest
+from calib.optim.base import settings_from_mapping
+
+RunDir = "str | os.PathLike | Any"
+"""A run directory: a path, or a result object with a ``path``."""
+
+
+def run_path(run: Any) -> Path:
+    """The directory of a path or of a result object."""
+    return Path(run.path) if hasattr(run, "path") else Path(run)
+
+
+def _settings(cls: type, value: Any, owner: str) -> Any:
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        return settings_from_mapping(cls, value, owner=owner)
+    raise ConfigError(f"{owner} settings must be a {cls.__name__} or a mapping, got {type(value).__name__}")
+
+
+def sweep(problem: Any, out: str | os.PathLike, *, plants: int | None = None, settings: Any = None,
+          **options: Any):
+    """Build (or resume) a meta-dataset: ``settings`` is a :class:`calib.dataset.SweepSettings` or
+    a mapping of its fields; ``options`` go to :func:`calib.dataset.run_sweep` (plan, seed,
+    problem_options, workers, ...). Returns its :class:`~calib.dataset.SweepSummary`."""
+    from calib.dataset import SweepSettings, run_sweep
+
+    return run_sweep(problem, out, n=plants, settings=_settings(SweepSettings, settings, "sweep"), **options)
+
+
+@dataclass(frozen=True)
+class Model:
+    """A trained model directory."""
+
+    path: Path
+    embedding: Any
+    report: dict[str, Any]
+    """Final losses and reconstruction errors (also in model.json)."""
+    calibration: MetaGLISSettings
+    """The Meta-GLIS settings stored with the model: calibrate's defaults, validate's subject."""
+
+
+def train(dataset: Any, out: str | os.PathLike, *, kind: str = "autoencoder", settings: Any = None,
+          calibration: Any = None, callback: Any = None) -> Model:
+    """Fit an embedding of ``kind`` on a meta-dataset and save the model directory, with the
+    Meta-GLIS settings (``calibration``: MetaGLISSettings or mapping) that travel with it."""
+    from calib.embed.fit import train_model
+
+    cal = _settings(MetaGLISSettings, calibration, "meta-glis")
+    emb, report = train_model(run_path(dataset), out, kind=kind, settings=settings, callback=callback)
+    save_model_settings(out, cal)
+    return Model(Path(out), emb, report, cal)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibration run directory and what it found."""
+
+    path: Path | None
+    result: CalibrationResult
+    theta: np.ndarray
+    settings: MetaGLISSettings
+    guarantee: list[str]
+    """What the model's validations guarantee for these settings (or that none covers them)."""
+    warning: str | None = None
+    """Why the result deserves caution (theta outside the training distribution)."""
+
+    @property
+    def best_x(self) -> np.ndarray:
+        return self.result.best_x
+
+    @property
+    def best_f(self) -> float:
+        return self.result.best_f
+
+
+def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | None = None,
+                    out: str | os.PathLike | None = None, *, settings: Any = None, problem: Any = None,
+                    problem_options: Mapping[str, Any] | None = None, dataset: Any = None,
+                    experiment_seed: int = 0) -> Calibration:
+    """Meta-GLIS on one plant of the model's family.
+
+    ``theta``: the plant, a mapping name -> value (the others at the centre of the box) or the
+    whole vector. ``settings``: changes to the model's Meta-GLIS settings (a mapping), or a whole
+    MetaGLISSettings; the guarantee of a validation applies only to the settings it validated.
+    ``out``: a new directory for the history, result and manifest (an existing calibration is
+    never overwritten).
+    """
+    from calib.calibrate import calibrate, save_calibration, theta_from_options
+    from calib.embed import load_embedding
+    from calib.problems import resolve_family
+    from calib.space import Space
+    from calib.stored import load_stored
+
+    model_dir = run_path(model)
+    manifest = read_manifest(model_dir, "model")
+    if out is not None and (Path(out) / "manifest.json").is_file():
+        raise DataError(f"{out} already holds a run (calibrations are never overwritten: their experiments "
+                        "are real); use a new --out directory")
+    base = model_settings(model_dir)
+    cal = settings if isinstance(settings, MetaGLISSettings) else \
+        settings_from_mapping(MetaGLISSettings, {**asdict(base), **dict(settings or {})}, owner="meta-glis")
+    spec = problem if problem is not None else manifest.get("problem", {}).get("spec")
+    if not spec:
+        raise DataError(f"{model_dir} does not record its problem; pass a problem")
+    family = resolve_family(spec, problem_options)
+    if isinstance(theta, Mapping) or theta is None:
+        th = theta_from_options(family, theta, None)
+    else:
+        th = theta_from_options(family, None, list(theta))
+    stored = None
+    if cal.initial != "lhs":
+        dataset = run_path(dataset) if dataset is not None else model_dataset(manifest)
+        if dataset is None or not Path(dataset).is_dir():
+            raise ConfigError(f"the initial design {cal.initial!r} needs the training dataset, and {dataset or 'none'} "
+                              "is not a directory; pass the dataset or use initial 'lhs'")
+        stored = load_stored(dataset, family.spec)
+    space = manifest.get("problem", {}).get("theta_space")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = calibrate(family, th, load_embedding(model_dir), cal, experiment_seed=experiment_seed, stored=stored,
+                           training_theta=Space.from_dicts(space) if space else None)
+    warning = next((str(w.message) for w in caught if "outside the box" in str(w.message)), None)
+    for w in caught:
+        warnings.warn(w.message, stacklevel=2)
+    lines = guarantee_lines(model_dir, cal)
+    if out is not None:
+        save_calibration(out, result, family=family, theta=th, settings=cal, model_dir=model_dir,
+                         experiment_seed=experiment_seed, warning=warning, guarantee=lines)
+    return Calibration(None if out is None else Path(out), result, th, cal, lines, warning)
+
+
+@dataclass(frozen=True)
+class Validation:
+    """A validation run directory and its bounds."""
+
+    path: Path
+    bounds: dict[str, Any]
+    covers: dict[str, Any]
+    """The Meta-GLIS settings the bounds are about."""
+
+
+def validate_model(model: Any, out: str | os.PathLike, settings: Any = None, **options: Any) -> Validation:
+    """Validate a model on new plants (``settings``: ValidationSettings or a mapping of its
+    fields; Meta-GLIS settings left out are the model's). ``options`` go to
+    :func:`calib.validate.validate` (dataset_dir, workers, scheduler, progress, ...)."""
+    from calib.validate import ValidationSettings, validate
+
+    bounds = validate(run_path(model), out, _settings(ValidationSettings, settings, "validation"), **options)
+    return Validation(Path(out), bounds, read_manifest(out, "validation")["covers"])
+
+
+def render_report(run: Any, output: str | os.PathLike, title: str | None = None):
+    """Render every run at or below ``run`` into one offline HTML page (stored results only)."""
+    from calib.report import render_report as render
+
+    return render(run_path(run), output, title=title)

@@ -1,0 +1,72 @@
+"""The whole pipeline through the CLI on the README's own TOML family (DC-motor speed control):
+generic code must never assume the cart-pole's signals. The report renders stored results only."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from calib_cli.main import app
+
+pytestmark = pytest.mark.slow  # real FMU experiments: about 30 s
+
+TOML = Path(__file__).resolve().parents[1] / "data" / "dcmotor_speed.toml"
+runner = CliRunner()
+
+
+def _ok(args: list[str]) -> str:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+@pytest.fixture(scope="module")
+def dcmotor(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("dcmotor")
+    _ok(["dataset", "--problem", str(TOML), "-n", "3", "--optimizer", "random", "--budget", "8", "-k", "8",
+         "--workers", "1", "-o", str(root / "dataset")])
+    _ok(["train", str(root / "dataset"), "-o", str(root / "model"), "--kind", "linear", "--latent-dim", "2",
+         "--epochs", "30", "--restarts", "1", "--calibration", "budget=4", "--calibration", "n_initial=2",
+         "--calibration", "initial=lhs"])
+    return root
+
+
+def test_validate_and_report_run_on_a_toml_family(dcmotor):
+    val = dcmotor / "validation"
+    out = _ok(["validate", str(dcmotor / "model"), "-o", str(val), "-m", "2", "--reference", "random",
+               "--reference-budget", "4", "--no-bound", "--workers", "1"])
+    # The validation ran the model's own Meta-GLIS settings, and says so.
+    assert "budget=4" in out and "n_initial=2" in out
+    traj = pd.read_parquet(val / "trajectories.parquet")
+    assert {"omega", "omega_ref", "V"} <= set(traj.columns) and not {"p", "psi"} & set(traj.columns)
+    history = pd.read_parquet(val / "history.parquet")
+    assert history.groupby(["plant", "method"]).size().max() == 4
+    # The report renders in a process that never imports torch (the latent views are stored).
+    code = ("import sys; from calib.report import render_report; "
+            f"s = render_report({str(dcmotor)!r}, {str(dcmotor / 'report.html')!r}); "
+            "assert 'torch' not in sys.modules, 'torch imported at render time'; print(s.figures, s.problems)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    html = (dcmotor / "report.html").read_text()
+    assert "omega" in html and "Training optima in the latent space" in html
+    assert "could not be drawn" not in html
+
+
+def test_calibrate_uses_the_models_settings_and_says_what_is_guaranteed(dcmotor, tmp_path):
+    out = _ok(["calibrate", str(dcmotor / "model"), "-o", str(tmp_path / "cal"), "--theta", "R=1.0"])
+    saved = json.loads((tmp_path / "cal" / "result.json").read_text())
+    assert saved["evaluations"] == 4 and saved["theta"]["R"] == 1.0
+    assert "guarantee" in out or "validated" in out
+    # Other settings: the command says the validation does not cover them.
+    out = _ok(["calibrate", str(dcmotor / "model"), "-o", str(tmp_path / "cal2"), "--budget", "3"])
+    assert "no guarantee" in out
+    # A second calibration into the same directory is refused, and nothing is overwritten.
+    again = runner.invoke(app, ["calibrate", str(dcmotor / "model"), "-o", str(tmp_path / "cal")])
+    assert again.exit_code == 2 and "never overwritten" in again.output
+    assert json.loads((tmp_path / "cal" / "result.json").read_text()) == saved
