@@ -152,8 +152,8 @@ class Space:
     def check(self, x: np.ndarray, what: str = "x", outside: str = "error") -> np.ndarray:
         """Validate a point (or a batch of points) and return it as floats: its shape, finite
         values, and that it lies in the box (up to rounding). ``outside`` says what a point
-        beyond the box is: an ``"error"``, a ``"warn"``\ ing (a plant outside the training
-        distribution) or ``"allow"``\ ed (a generalisation check draws such plants on purpose)."""
+        beyond the box is: ``"error"``; ``"warn"`` (a plant outside the training distribution);
+        ``"allow"`` (a generalisation check draws such plants on purpose)."""
         x = np.asarray(x, dtype=float)
         if x.shape[-1:] != (self.dim,):
             raise ConfigError(f"{what} has shape {x.shape}, expected (..., {self.dim})")
