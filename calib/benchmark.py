@@ -20,6 +20,7 @@ from calib.errors import ConfigError
 from calib.manifest import write_json, write_manifest
 
 if TYPE_CHECKING:
+    from calib.calibrate import MetaGLISSettings
     from calib.validate import ValidationSettings
 
 
@@ -158,7 +159,8 @@ PROTOCOLS: dict[str, Protocol] = {
 
 
 def _model(dataset: Path, out: Path, kind: str, p: Protocol) -> Path:
-    from calib.embed.fit import model_is_current, train_model
+    from calib.embed.fit import model_is_current
+    from calib.pipeline import train
 
     # A model fitted before the dataset's transfer pass is refitted (a validation of the old
     # model then refuses to resume).
@@ -167,8 +169,17 @@ def _model(dataset: Path, out: Path, kind: str, p: Protocol) -> Path:
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":
         settings["epochs"] = p.epochs
-    train_model(dataset, out, kind=kind, settings=settings)
+    # The model carries the Meta-GLIS settings the protocol validates: calibrate's defaults.
+    train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p))
     return out
+
+
+def calibration_settings(p: Protocol) -> "MetaGLISSettings":
+    """The Meta-GLIS settings of a protocol (stored with its models, covered by its bounds)."""
+    from calib.calibrate import MetaGLISSettings
+
+    return MetaGLISSettings(budget=p.budget, n_initial=min(p.n_initial, p.budget), initial=p.initial,
+                            transform=p.transform, delta=p.delta_glis, rbf_epsilon=p.rbf_epsilon)
 
 
 def comparison_settings(p: Protocol, extra_models: tuple[str, ...] = ()) -> "ValidationSettings":

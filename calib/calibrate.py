@@ -76,7 +76,7 @@ def save_model_settings(model_dir: str | Path, settings: MetaGLISSettings) -> No
 
 def model_settings(model_dir: str | Path) -> MetaGLISSettings:
     """The model's Meta-GLIS settings; a model trained before they were stored gets the defaults."""
-    from calib.optim.base import settings_from_mapping
+    from calib.settings import settings_from_mapping
 
     path = Path(model_dir) / MODEL_SETTINGS
     if not path.is_file():

@@ -51,8 +51,10 @@ SMOKE = DemoSettings(train_plants=3, train_budget=12, T_exp=2.0, epochs=30, test
 def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, workers: int | None = None,
              log: Callable[[str], None] = print, progress: Any = None) -> dict[str, Any]:
     """Run (or resume) the demo into ``out``; returns the summary (also in summary.json)."""
+    from calib.calibrate import MetaGLISSettings
     from calib.dataset import SweepSettings, run_sweep
-    from calib.embed.fit import model_is_current, train_model
+    from calib.embed.fit import model_is_current
+    from calib.pipeline import train
     from calib.report import render_report
     from calib.validate import ValidationSettings, validate
 
@@ -78,15 +80,16 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
 
     log(f"[2/4] autoencoder: 14 hyperparameters -> {s.latent_dim}-D latent space")
     model = out / "model"
+    # The model carries the Meta-GLIS settings the demo validates: calibrate's defaults.
+    calibration = MetaGLISSettings(budget=s.budget, n_initial=s.n_initial, delta=0.5, rbf_epsilon=0.5)
     if not model_is_current(model, out / "dataset"):
-        train_model(out / "dataset", model, kind="autoencoder",
-                    settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed})
+        train(out / "dataset", model, kind="autoencoder", calibration=calibration,
+              settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed})
 
     log(f"[3/4] {s.test_plants} new plants: Meta-GLIS vs GLIS in x, {s.budget} experiments each")
     vs = ValidationSettings(
-        plants=s.test_plants, seed=s.seed + 1000, budget=s.budget, glis_budget=s.budget, reference="glis",
-        reference_budget=s.budget, methods=("meta-glis", "glis-warm"), n_initial=s.n_initial,
-        delta_glis=0.5, rbf_epsilon=0.5, require_bound=False,
+        plants=s.test_plants, seed=s.seed + 1000, reference="glis", reference_budget=s.budget,
+        methods=("meta-glis", "glis-warm"), require_bound=False,
     )
     tick = progress("validation plants", s.test_plants) if progress else None
     validate(model, out / "validation", vs, workers=workers,

@@ -26,7 +26,7 @@ from calib.calibrate import (
 )
 from calib.errors import ConfigError, DataError
 from calib.manifest import model_dataset, read_manifest
-from calib.optim.base import settings_from_mapping
+from calib.settings import settings_from_mapping
 
 RunDir = "str | os.PathLike | Any"
 """A run directory: a path, or a result object with a ``path``."""

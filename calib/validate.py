@@ -25,6 +25,7 @@ import pandas as pd
 from calib.calibrate import MetaGLIS, MetaGLISSettings, covered, latent_design, model_settings, record_validation
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
 from calib.dataset.executors import Crash, run_tasks
+from calib.dataset.plan import plant_seeds
 from calib.errors import BoundError, ConfigError, DataError
 from calib.history import drive, frame as history_frame
 from calib.manifest import DirLock, model_dataset, read_manifest, write_json, write_manifest
@@ -206,11 +207,6 @@ def _load_embedding(model_dir: str):
     return load_embedding(model_dir)
 
 
-def plant_seed(seed: int, plant: int) -> int:
-    """Experiment seed of one validation plant, independent of which worker runs it."""
-    return int(np.random.SeedSequence(seed, spawn_key=(plant,)).generate_state(1)[0])
-
-
 class LatentFamily(BaseFamily):
     """The family seen through a decoder: x_space is [0, 1]^n_z and f(z) = f(D(z); theta).
 
@@ -239,7 +235,7 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
     settings = ValidationSettings(**{**raw, "methods": tuple(raw["methods"]), "extra_models": tuple(raw["extra_models"])})
     family = cached_family(task["spec"])
     theta = np.asarray(task["theta"], dtype=float)
-    seed = plant_seed(settings.seed, task["plant"])
+    seed = plant_seeds(settings.seed, task["plant"])[0]
     if task.get("dataset_dir"):
         stored = load_stored(task["dataset_dir"], task["spec"])
     else:

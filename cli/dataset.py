@@ -103,6 +103,7 @@ def dataset(
         f"{summary.done}/{summary.total} plants in {out} ({summary.resumed} from earlier runs), "
         f"{summary.failed} failed; {summary.evaluations} experiments ({summary.failed_evaluations} failed, "
         f"stored with their reason) in {summary.seconds:.1f} s ({summary.rate:,.1f}/s)"
+        + (f"; {summary.worker_deaths} worker process(es) died" if summary.worker_deaths else "")
     )
     for instance, reason in sorted(summary.failed_plants.items()):
         typer.echo(f"  plant {instance} failed: {reason.splitlines()[0] if reason else '?'}", err=True)
@@ -149,6 +150,9 @@ def info(
             typer.echo(f"  plant {instance}: {value:.6g}")
     typer.echo(f"time: {s['wall_seconds']:.1f} s wall over {s['sessions']} session(s), "
                f"{s['plant_seconds']:.1f} s in plants ({s['plant_cpu_seconds']:.1f} s CPU)")
+    if s["worker_deaths"] or s["interrupted_plants"]:
+        typer.echo(f"worker processes died {s['worker_deaths']} time(s); {s['interrupted_plants']} plant(s) were "
+                   "interrupted by a stopped session and rerun")
 
 
 @app.command()

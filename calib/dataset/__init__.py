@@ -5,7 +5,7 @@ one table with a row per stored point (``instance``, ``theta.*``, ``x.*``, ``f``
 ``ok``, ``reason``, ``info.*``); ``dataset_info`` summarises it.
 """
 
-from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan, plant_seed, plant_seeds
+from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan, plant_seeds
 from calib.dataset.read import load_dataset, dataset_info
 from calib.dataset.select import distinct_best
 from calib.dataset.sweep import SweepProgress, SweepSettings, SweepSummary, run_sweep, sweep_section
@@ -24,7 +24,6 @@ __all__ = [
     "distinct_best",
     "load_dataset",
     "make_plan",
-    "plant_seed",
     "plant_seeds",
     "run_plant",
     "run_sweep",

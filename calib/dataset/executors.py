@@ -91,13 +91,10 @@ def _init_worker(driver: int) -> None:
                 os._exit(3)
 
     threading.Thread(target=watch, name="calib-parent-watch", daemon=True).start()
-    try:  # torch, if a family uses it, reads its own thread count
-        import sys
+    import sys
 
-        if "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(1)
-    except Exception:  # pragma: no cover - best effort only
-        pass
+    if "torch" in sys.modules:  # torch, if a family uses it, reads its own thread count
+        sys.modules["torch"].set_num_threads(1)
 
 
 class LocalExecutor:
@@ -133,9 +130,11 @@ class LocalExecutor:
                                    initargs=(os.getpid(),))
 
     def run(self, tasks: Iterable[Any], fn: Callable[[Any], Any] = run_plant,
-            key: Callable[[Any], int] = _instance) -> Iterator[tuple[Any, Any, int] | None]:
+            key: Callable[[Any], int] = _instance,
+            on_death: Callable[[list[Any], str], None] | None = None) -> Iterator[tuple[Any, Any, int] | None]:
         """Yield (task, fn(task) or a Crash, attempts) as tasks finish, None at every idle tick.
-        ``key`` names a task in the crash bookkeeping (a plant number)."""
+        ``key`` names a task in the crash bookkeeping (a plant number); ``on_death(in_flight,
+        reason)`` hears of every worker death, with the tasks that were running."""
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
@@ -176,6 +175,8 @@ class LocalExecutor:
                             raise error
                     if not crashed:
                         continue
+                    if on_death:
+                        on_death(list(crashed), last_error[key(crashed[0])])
                     # The broken pool SIGTERMs its surviving workers and joins them; kill them
                     # outright first, so the join never waits on one that is slow to die.
                     for process in list(getattr(pool, "_processes", {}).values()):
@@ -273,8 +274,10 @@ class DaskExecutor:
                 yield client
 
     def run(self, tasks: Iterable[Any], fn: Callable[[Any], Any] = run_plant,
-            key: Callable[[Any], int] = _instance) -> Iterator[tuple[Any, Any, int] | None]:
-        """As :meth:`LocalExecutor.run`; a task and its result travel to and from the workers by pickle."""
+            key: Callable[[Any], int] = _instance,
+            on_death: Callable[[list[Any], str], None] | None = None) -> Iterator[tuple[Any, Any, int] | None]:
+        """As :meth:`LocalExecutor.run`; a task and its result travel to and from the workers by pickle
+        (Dask retries a task whose worker died itself: ``on_death`` hears of the last death only)."""
         from distributed import wait
         from distributed.scheduler import KilledWorker
 
@@ -298,6 +301,8 @@ class DaskExecutor:
                     try:
                         result = future.result()
                     except KilledWorker as exc:
+                        if on_death:
+                            on_death([task], f"{type(exc).__name__}: {exc}")
                         yield task, Crash(
                             f"Dask worker process died on every allowed attempt running this plant ({type(exc).__name__}: {exc})"
                         ), self.retries + 1

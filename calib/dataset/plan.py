@@ -71,14 +71,11 @@ class SweepPlan:
         return pd.DataFrame(data)
 
 
-def plant_seed(sweep_seed: int, instance: int) -> np.random.SeedSequence:
-    """The seed sequence of one plant: a function of the sweep seed and the plant id only."""
-    return np.random.SeedSequence(int(sweep_seed), spawn_key=(int(instance),))
-
-
-def plant_seeds(sweep_seed: int, instance: int) -> tuple[int, int]:
-    """(optimiser seed, evaluation seed) of one plant, as plain integers."""
-    state = plant_seed(sweep_seed, instance).generate_state(2, dtype=np.uint32)
+def plant_seeds(seed: int, plant: int) -> tuple[int, int]:
+    """Two seeds of one plant (a sweep's optimiser and evaluation seeds; a validation plant's
+    experiment seed is the first), functions of the run's seed and the plant id only, so a plant's
+    result does not depend on which worker ran it or in which order."""
+    state = np.random.SeedSequence(int(seed), spawn_key=(int(plant),)).generate_state(2, dtype=np.uint32)
     return int(state[0]), int(state[1])
 
 

@@ -130,8 +130,11 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         ),
         "plant_seconds": float(sum(e.get("seconds", 0.0) for e in finished.values())),
         "plant_cpu_seconds": float(sum(e.get("cpu_seconds", 0.0) for e in finished.values())),
-        "wall_seconds": float(sum(e.get("seconds", 0.0) for e in sessions)),
+        # Sessions of calib 0.1 journaled their seconds on the session line, at its end.
+        "wall_seconds": float(sum(e.get("seconds", 0.0) for e in entries if e.get("event") in ("session", "session_end"))),
         "sessions": len(sessions),
+        "worker_deaths": sum(1 for e in entries if e.get("event") == "worker_died"),
+        "interrupted_plants": sum(1 for e in entries if e.get("event") == "interrupted"),
         "transfer": manifest.get("transfer"),
         "transfer_plants": len(transfers),
         "transfer_experiments": int(sum(e.get("evaluations", 0) for e in transfers.values())),

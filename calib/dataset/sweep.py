@@ -73,7 +73,7 @@ class SweepSettings:
         """Every setting of the (resolved) optimiser, defaults included, as the manifest records
         them: a resumed sweep is compared on these, so a default changed by a newer calib is
         refused by name instead of silently mixing two optimisers in one dataset."""
-        from calib.optim.base import settings_dict, settings_from_mapping
+        from calib.settings import settings_dict, settings_from_mapping
         from calib.optim.registry import settings_class
 
         name = str(self.optimizer)
@@ -122,6 +122,8 @@ class SweepSummary:
     failed_plants: dict[int, str]
     failed_evaluations: int = 0
     """Failed experiments (stored as rows with their reason) of the plants run in this session."""
+    worker_deaths: int = 0
+    """Worker processes that died in this session (their plants were rerun or recorded as failed)."""
 
     @property
     def rate(self) -> float:
@@ -190,6 +192,8 @@ def run_sweep(
         if retry_failed:
             finished = {i: e for i, e in finished.items() if e.get("status") == "ok"}
         spec = dict(family.spec)
+        interrupted = sorted(int(p.name.split("-")[1]) for p in (store.run_dir / ".progress").glob("plant-*")
+                             if p.suffix != ".tmp" and p.name.split("-")[1].isdigit()) if (store.run_dir / ".progress").is_dir() else []
         live = store.progress_dir()
         tasks = [
             PlantTask(int(i), tuple(float(v) for v in theta), spec, settings.optimizer, int(settings.budget),
@@ -216,9 +220,20 @@ def run_sweep(
         failed_evaluations = 0
         if progress:
             progress(state)
-        session = {"event": "session", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "executor": executor.describe(),
-                   "pending": len(tasks), "resumed": bool(resumed)}
-        runner = executor.run(tasks)
+        # A session is journaled when it starts, so one killed with the run still counts; plants a
+        # killed session left in flight are journaled as interrupted.
+        store.append({"event": "session", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                      "executor": executor.describe(), "pending": len(tasks), "resumed": bool(resumed)})
+        for instance in interrupted:
+            store.append({"event": "interrupted", "instance": instance})
+        deaths: list[dict[str, Any]] = []
+
+        def died(in_flight: list[PlantTask], reason: str) -> None:
+            entry = {"event": "worker_died", "instances": sorted(t.instance for t in in_flight), "reason": reason}
+            deaths.append(entry)
+            store.append(entry)
+
+        runner = executor.run(tasks, on_death=died)
         try:
             for item in runner:
                 state.elapsed = time.perf_counter() - started
@@ -245,15 +260,10 @@ def run_sweep(
                     progress(state)
         finally:
             runner.close()  # stops the workers now if we leave early (error, Ctrl-C), not at garbage collection
-            session["seconds"] = round(time.perf_counter() - started, 3)
-            session["plants"] = state.done - state.resumed
-            session["evaluations"] = state.evaluations
-            try:
-                store.append(session)
-            except OSError:
-                pass  # the session line is bookkeeping only; the plants are already journaled
+            store.append({"event": "session_end", "seconds": round(time.perf_counter() - started, 3),
+                          "plants": state.done - state.resumed, "evaluations": state.evaluations})
         return SweepSummary(Path(out), sweep_plan.n, state.done, state.failed, state.resumed, state.evaluations,
-                            time.perf_counter() - started, failed_plants, failed_evaluations)
+                            time.perf_counter() - started, failed_plants, failed_evaluations, len(deaths))
     finally:
         store.unlock()  # the run directory is free for the next session
 

@@ -10,9 +10,9 @@ from calib.embed.autoencoder import (
     rank_weights,
     weighted_reconstruction_loss,
 )
-from calib.embed.base import KINDS, Embedding, embedding_summary, load_embedding
+from calib.embed.base import Embedding, embedding_summary
 from calib.embed.data import point_set, read_dataset, split_instances
-from calib.embed.fit import fit_embedding, make_settings, reconstruction_report, train_model
+from calib.embed.fit import KINDS, fit_embedding, load_embedding, make_settings, reconstruction_report, train_model
 from calib.embed.pca import PCAEmbedding, PCASettings
 
 __all__ = [

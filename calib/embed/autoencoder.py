@@ -40,9 +40,10 @@ from typing import Any, Callable, ClassVar, Iterator, Mapping
 
 import numpy as np
 
-from calib.embed.base import Embedding, sha256_file
+from calib.embed.base import Embedding
+from calib.manifest import sha256_file
 from calib.embed.data import PointSet, point_set, split_instances
-from calib.embed.settings import check_float, check_int, settings_from_dict, settings_to_dict
+from calib.settings import check_float, check_int, settings_dict, settings_from_mapping
 from calib.errors import ConfigError, DataError
 from calib.space import Space
 
@@ -124,13 +125,13 @@ class AutoencoderSettings:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any] | None) -> "AutoencoderSettings":
-        return settings_from_dict(cls, values)
+        return settings_from_mapping(cls, values)
 
     def to_dict(self) -> dict[str, Any]:
-        return settings_to_dict(self)
+        return settings_dict(self)
 
     def replace(self, **changes: Any) -> "AutoencoderSettings":
-        return settings_from_dict(type(self), {**dataclasses.asdict(self), **changes})
+        return settings_from_mapping(type(self), {**dataclasses.asdict(self), **changes})
 
 
 def rank_weights(rank: np.ndarray, lam: float) -> np.ndarray:

@@ -1,8 +1,8 @@
 """What every latent embedding offers, and the model directory it is saved in.
 
 An embedding maps the latent box [0, 1]^n_z onto points of the decision box X (``decode``) and
-points of X back into the latent box (``encode``). Meta-GLIS only needs ``decode``; reports use
-``encode`` and :func:`embedding_summary`.
+points of X back into the latent box (``encode``). Meta-GLIS only needs ``decode``; the latent views
+(:mod:`calib.embed.view`) use ``encode`` and :func:`embedding_summary`.
 
 A model directory holds ``model.json`` (kind, variable names and bounds, latent dimension,
 settings, loss curve, small arrays) and, for torch models, ``weights.pt`` (a plain state_dict of
@@ -12,8 +12,6 @@ in ``model.json``), plus the run manifest. Nothing is ever unpickled.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
@@ -130,47 +128,6 @@ class Embedding:
                    "summary": dict(summary or {})},
         )
         return directory
-
-
-def _registry() -> dict[str, type[Embedding]]:
-    from calib.embed.autoencoder import Autoencoder
-    from calib.embed.pca import PCAEmbedding
-
-    return {"autoencoder": Autoencoder, "linear": Autoencoder, "linear-sigmoid": Autoencoder,
-            "pca": PCAEmbedding}
-
-
-KINDS = ("autoencoder", "linear", "linear-sigmoid", "pca")
-
-
-def load_embedding(directory: str | Path) -> Embedding:
-    """Load a model directory written by :meth:`Embedding.save` (any kind)."""
-    directory = Path(directory)
-    path = directory / MODEL_JSON
-    if not path.is_file():
-        raise DataError(f"{directory} is not a calib model directory: {MODEL_JSON} is missing")
-    try:
-        meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path} is not valid JSON: {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise DataError(f"{path} is not a calib embedding (format {meta.get('format') if isinstance(meta, dict) else None!r})")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise DataError(f"{path} has format version {meta.get('format_version')!r}; this calib reads {FORMAT_VERSION}")
-    kind = meta.get("kind")
-    registry = _registry()
-    if kind not in registry:
-        raise DataError(f"{path} holds an unknown embedding kind {kind!r}; known: {list(KINDS)}")
-    try:
-        return registry[kind]._from_state(meta, directory)
-    except (KeyError, TypeError, ValueError) as exc:
-        if isinstance(exc, DataError):
-            raise
-        raise DataError(f"{path} is inconsistent: {type(exc).__name__}: {exc}") from None
-
-
-def sha256_file(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def embedding_summary(emb: Embedding, X: np.ndarray, weights: np.ndarray | None = None) -> dict[str, Any]:

@@ -1,8 +1,9 @@
-"""Fit an embedding of any kind, and train one from a dataset directory into a model directory."""
+"""Embeddings of any kind: fit one, train one from a dataset directory into a model directory, load one back."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -10,11 +11,42 @@ import numpy as np
 import pandas as pd
 
 from calib.embed.autoencoder import Autoencoder, AutoencoderSettings, EpochCallback, rank_weights
-from calib.embed.base import KINDS, Embedding, embedding_summary
+from calib.embed.base import FORMAT, FORMAT_VERSION, MODEL_JSON, Embedding, embedding_summary
 from calib.embed.data import read_dataset, x_columns
 from calib.embed.pca import PCAEmbedding, PCASettings
-from calib.errors import ConfigError
+from calib.errors import ConfigError, DataError
 from calib.space import Space
+
+
+REGISTRY: dict[str, type[Embedding]] = {"autoencoder": Autoencoder, "linear": Autoencoder,
+                                        "linear-sigmoid": Autoencoder, "pca": PCAEmbedding}
+KINDS = tuple(REGISTRY)
+
+
+def load_embedding(directory: str | Path) -> Embedding:
+    """Load a model directory written by :meth:`Embedding.save` (any kind)."""
+    directory = Path(directory)
+    path = directory / MODEL_JSON
+    if not path.is_file():
+        raise DataError(f"{directory} is not a calib model directory: {MODEL_JSON} is missing")
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise DataError(f"{path} is not a calib embedding (format {meta.get('format') if isinstance(meta, dict) else None!r})")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise DataError(f"{path} has format version {meta.get('format_version')!r}; this calib reads {FORMAT_VERSION}")
+    kind = meta.get("kind")
+    registry = REGISTRY
+    if kind not in registry:
+        raise DataError(f"{path} holds an unknown embedding kind {kind!r}; known: {list(KINDS)}")
+    try:
+        return registry[kind]._from_state(meta, directory)
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise DataError(f"{path} is inconsistent: {type(exc).__name__}: {exc}") from None
 
 
 def make_settings(kind: str, settings: Any = None) -> AutoencoderSettings | PCASettings:

@@ -18,7 +18,7 @@ import numpy as np
 from calib.embed.autoencoder import rank_weights
 from calib.embed.base import Embedding
 from calib.embed.data import point_set, split_instances
-from calib.embed.settings import check_float, check_int, settings_from_dict, settings_to_dict
+from calib.settings import check_float, check_int, settings_dict, settings_from_mapping
 from calib.errors import ConfigError, DataError
 from calib.space import Space
 
@@ -47,13 +47,13 @@ class PCASettings:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any] | None) -> "PCASettings":
-        return settings_from_dict(cls, values)
+        return settings_from_mapping(cls, values)
 
     def to_dict(self) -> dict[str, Any]:
-        return settings_to_dict(self)
+        return settings_dict(self)
 
     def replace(self, **changes: Any) -> "PCASettings":
-        return settings_from_dict(type(self), {**dataclasses.asdict(self), **changes})
+        return settings_from_mapping(type(self), {**dataclasses.asdict(self), **changes})
 
 
 class PCAEmbedding(Embedding):

@@ -29,16 +29,16 @@ among successful evaluations only.
 
 from __future__ import annotations
 
-import difflib
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 
 from calib.errors import CONFIGURATION, TRANSIENT, ConfigError
+from calib.settings import settings_dict
 
 FAILURE_MARGIN = 0.1
 """Penalty margin above the worst finite value, as a fraction of the finite range."""
@@ -58,33 +58,6 @@ def single_thread_blas() -> Any:
 
         _BLAS_CONTROLLER = ThreadpoolController()
     return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
-
-
-# --- settings ---------------------------------------------------------------------------------
-def settings_from_mapping(cls: type, mapping: Mapping[str, Any] | None, *, owner: str) -> Any:
-    """Build the frozen settings dataclass ``cls`` from keyword values, rejecting unknown keys."""
-    mapping = dict(mapping or {})
-    valid = [f.name for f in fields(cls)]
-    unknown = sorted(set(mapping) - set(valid))
-    if unknown:
-        hints = []
-        for key in unknown:
-            close = difflib.get_close_matches(key, valid, n=1)
-            hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-        raise ConfigError(
-            f"unknown setting {', '.join(hints)} for optimiser {owner!r}; valid settings: "
-            f"{', '.join(valid) or '(none)'}"
-        )
-    return cls(**mapping)
-
-
-def settings_dict(settings: Any) -> dict[str, Any]:
-    """JSON-able dict of a settings dataclass, for manifests."""
-    out: dict[str, Any] = {}
-    for f in fields(settings):
-        value = getattr(settings, f.name)
-        out[f.name] = list(value) if isinstance(value, tuple) else value
-    return out
 
 
 # --- values -----------------------------------------------------------------------------------

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from calib.errors import ConfigError
-from calib.optim.base import Optimizer, settings_from_mapping
+from calib.optim.base import Optimizer
+from calib.settings import settings_from_mapping
 from calib.optim.baselines import (
     CMAES,
     CMAESSettings,

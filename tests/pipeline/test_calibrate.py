@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from calib.calibrate import MetaGLIS, MetaGLISSettings, calibrate, latent_design, warn_if_outside
+from calib.calibrate import MetaGLIS, MetaGLISSettings, calibrate, latent_design
 from calib.embed import load_embedding
 from calib.errors import ConfigError
 from calib.problems.rosenbrock import RosenbrockFamily
@@ -47,14 +47,18 @@ def test_ask_tell_requires_matching_ask(setup):
         opt.tell(np.zeros(3), 1.0)
 
 
-def test_theta_outside_training_box_warns(setup):
+def test_theta_outside_training_box_warns_in_the_library(setup):
+    import warnings
+
     fam, _, emb = setup
-    emb.theta_space = fam.theta_space.to_dicts()
     th = fam.theta_space.upper * 1.1
-    with pytest.warns(UserWarning, match="outside the training distribution: A="):
-        msg = warn_if_outside(emb, th)
-    assert "B=" in msg
-    assert warn_if_outside(emb, (fam.theta_space.lower + fam.theta_space.upper) / 2) is None
+    with pytest.warns(UserWarning, match="theta lies outside the box: A=") as caught:
+        calibrate(fam, th, emb, MetaGLISSettings(budget=3, n_initial=2, initial="lhs"))
+    assert "B=" in str(caught[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # inside the box: no warning
+        calibrate(fam, (fam.theta_space.lower + fam.theta_space.upper) / 2, emb,
+                  MetaGLISSettings(budget=3, n_initial=2, initial="lhs"))
 
 
 def test_settings_validated():

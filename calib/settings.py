@@ -1,4 +1,9 @@
-"""Frozen settings dataclasses: built from dicts with unknown keys rejected, saved as dicts."""
+"""Frozen settings dataclasses: built from mappings with unknown keys rejected, saved as dicts.
+
+Every settings class of calib (optimisers, sweeps, embeddings, Meta-GLIS, validation) is built
+from user input through :func:`settings_from_mapping`, so a misspelled key is one clear error
+naming the closest valid key, never silently ignored.
+"""
 
 from __future__ import annotations
 
@@ -11,18 +16,24 @@ from calib.errors import ConfigError
 S = TypeVar("S")
 
 
-def settings_from_dict(cls: type[S], values: Mapping[str, Any] | None) -> S:
-    """Build ``cls(**values)``, naming any unknown key and the closest known one."""
-    values = dict(values or {})
-    known = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
-    unknown = [k for k in values if k not in known]
+def settings_from_mapping(cls: type[S], mapping: Mapping[str, Any] | None, *, owner: str | None = None) -> S:
+    """Build the frozen settings dataclass ``cls`` from keyword values, rejecting unknown keys."""
+    mapping = dict(mapping or {})
+    valid = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    unknown = sorted(set(mapping) - set(valid))
     if unknown:
         hints = []
         for key in unknown:
-            close = difflib.get_close_matches(key, known, n=1)
+            close = difflib.get_close_matches(key, valid, n=1)
             hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-        raise ConfigError(f"unknown {cls.__name__} key(s): {', '.join(hints)}; known: {known}")
-    return cls(**values)
+        what = f"optimiser {owner!r}" if owner else cls.__name__
+        raise ConfigError(f"unknown setting {', '.join(hints)} for {what}; valid settings: {', '.join(valid) or '(none)'}")
+    return cls(**mapping)
+
+
+def settings_dict(settings: Any) -> dict[str, Any]:
+    """JSON-able dict of a settings dataclass (tuples as lists), for manifests."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(settings).items()}
 
 
 def settings_to_dict(settings: Any) -> dict[str, Any]:
