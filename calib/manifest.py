@@ -150,6 +150,70 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
+SCHEMA = 2
+"""Version of the manifest layout. 1 (no ``schema`` key): calib 0.1, read as is (a model's
+dataset was ``inputs.dataset``); 2: one key per fact. A newer schema is refused."""
+
+
+class Manifest(dict):
+    """A run's manifest: the JSON mapping, with one typed accessor per fact every run has.
+
+    Kind-specific facts (a dataset's ``plan``, a validation's ``covers``) are keys of their own;
+    :meth:`section` reads any of them as a mapping.
+    """
+
+    @property
+    def kind(self) -> str:
+        return str(self.get("kind"))
+
+    @property
+    def schema(self) -> int:
+        return int(self.get("schema", 1))
+
+    def section(self, key: str) -> dict[str, Any]:
+        """A mapping-valued entry ({} when absent or not a mapping, as in a damaged file)."""
+        value = self.get(key)
+        return value if isinstance(value, dict) else {}
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return self.section("settings")
+
+    @property
+    def seeds(self) -> dict[str, Any]:
+        return self.section("seeds")
+
+    @property
+    def problem(self) -> dict[str, Any]:
+        return self.section("problem")
+
+    @property
+    def inputs(self) -> dict[str, Any]:
+        return self.section("inputs")
+
+    @property
+    def spec(self) -> dict[str, Any]:
+        """The family spec the run was made with ({} when it records none)."""
+        spec = self.problem.get("spec")
+        return dict(spec) if isinstance(spec, dict) else {}
+
+    def space(self, which: str) -> Any:
+        """The run's ``theta`` or ``x`` space as a :class:`calib.space.Space` (None if not recorded)."""
+        from calib.space import Space
+
+        dicts = self.problem.get(f"{which}_space")
+        return Space.from_dicts(dicts) if isinstance(dicts, list) and dicts else None
+
+    @property
+    def dataset_dir(self) -> str | None:
+        """The dataset a run was made from (``inputs.dataset`` in models of schema 1)."""
+        return self.inputs.get("dataset_dir") or self.inputs.get("dataset")
+
+    @property
+    def model_dir(self) -> str | None:
+        return self.inputs.get("model_dir")
+
+
 def write_manifest(
     run_dir: str | os.PathLike,
     kind: str,
@@ -165,6 +229,7 @@ def write_manifest(
         raise ValueError(f"unknown run kind {kind!r}")
     manifest = {
         "kind": kind,
+        "schema": SCHEMA,
         "command": sys.argv,
         "settings": dict(settings),
         "seeds": dict(seeds or {}),
@@ -179,8 +244,8 @@ def write_manifest(
     return manifest
 
 
-def read_manifest(run_dir: str | os.PathLike, kind: str | None = None) -> dict[str, Any]:
-    """Read a run directory's manifest, checking its kind when one is expected."""
+def read_manifest(run_dir: str | os.PathLike, kind: str | None = None) -> Manifest:
+    """Read a run directory's manifest, checking its kind (when one is expected) and its schema."""
     path = Path(run_dir) / MANIFEST
     if not path.is_file():
         raise DataError(f"{run_dir} is not a calib run directory: {MANIFEST} is missing")
@@ -188,12 +253,12 @@ def read_manifest(run_dir: str | os.PathLike, kind: str | None = None) -> dict[s
         manifest = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise DataError(f"{path} is not valid JSON: {exc}") from None
-    if kind is not None and manifest.get("kind") != kind:
+    if not isinstance(manifest, dict):
+        raise DataError(f"{path} is not a calib manifest (a JSON object)")
+    manifest = Manifest(manifest)
+    if kind is not None and manifest.kind != kind:
         raise DataError(f"{run_dir} holds a {manifest.get('kind')!r} run, expected a {kind!r} run")
+    if manifest.schema > SCHEMA:
+        raise DataError(f"{path} has manifest schema {manifest.schema}, written by a newer calib; this calib reads "
+                        f"schemas up to {SCHEMA}: upgrade calib to use it")
     return manifest
-
-
-def model_dataset(manifest: Mapping[str, Any]) -> str | None:
-    """The training dataset a model manifest names (``inputs.dataset`` in models of calib 0.1)."""
-    inputs = manifest.get("inputs") or {}
-    return inputs.get("dataset_dir") or inputs.get("dataset")

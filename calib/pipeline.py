@@ -25,7 +25,7 @@ from calib.calibrate import (
     save_model_settings,
 )
 from calib.errors import ConfigError, DataError
-from calib.manifest import model_dataset, read_manifest
+from calib.manifest import read_manifest
 from calib.settings import settings_from_mapping
 
 RunDir = "str | os.PathLike | Any"
@@ -118,7 +118,6 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
     from calib.calibrate import calibrate, save_calibration, theta_from_options
     from calib.embed import load_embedding
     from calib.problems import resolve_family
-    from calib.space import Space
     from calib.stored import load_stored
 
     model_dir = run_path(model)
@@ -129,7 +128,7 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
     base = model_settings(model_dir)
     cal = settings if isinstance(settings, MetaGLISSettings) else \
         settings_from_mapping(MetaGLISSettings, {**asdict(base), **dict(settings or {})}, owner="meta-glis")
-    spec = problem if problem is not None else manifest.get("problem", {}).get("spec")
+    spec = problem if problem is not None else manifest.spec
     if not spec:
         raise DataError(f"{model_dir} does not record its problem; pass a problem")
     family = resolve_family(spec, problem_options)
@@ -139,16 +138,15 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
         th = theta_from_options(family, None, list(theta))
     stored = None
     if cal.initial != "lhs":
-        dataset = run_path(dataset) if dataset is not None else model_dataset(manifest)
+        dataset = run_path(dataset) if dataset is not None else manifest.dataset_dir
         if dataset is None or not Path(dataset).is_dir():
             raise ConfigError(f"the initial design {cal.initial!r} needs the training dataset, and {dataset or 'none'} "
                               "is not a directory; pass the dataset or use initial 'lhs'")
         stored = load_stored(dataset, family.spec)
-    space = manifest.get("problem", {}).get("theta_space")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = calibrate(family, th, load_embedding(model_dir), cal, experiment_seed=experiment_seed, stored=stored,
-                           training_theta=Space.from_dicts(space) if space else None)
+                           training_theta=manifest.space("theta"))
     warning = next((str(w.message) for w in caught if "outside the box" in str(w.message)), None)
     for w in caught:
         warnings.warn(w.message, stacklevel=2)

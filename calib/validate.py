@@ -28,7 +28,7 @@ from calib.dataset.executors import Crash, run_tasks
 from calib.dataset.plan import plant_seeds
 from calib.errors import BoundError, ConfigError, DataError
 from calib.history import drive, frame as history_frame
-from calib.manifest import DirLock, model_dataset, read_manifest, write_json, write_manifest
+from calib.manifest import DirLock, read_manifest, write_json, write_manifest
 from calib.problems import cached_family
 from calib.problems.base import BaseFamily, Family
 from calib.space import Space, fingerprint
@@ -372,6 +372,12 @@ def validate(
     A plant whose worker process dies on every attempt is reported after the others are saved
     (DataError); rerunning the same command retries it.
     """
+    if settings.require_bound and order_statistic_index(settings.plants, settings.alpha, settings.delta) > settings.plants:
+        need = minimum_validation_size(settings.alpha, settings.delta)
+        raise BoundError(
+            f"m = {settings.plants} validation plants cannot give the bound at alpha = {settings.alpha}, "
+            f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha)"
+        )
     with DirLock(out_dir, "validation"):
         return _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress,
                          thetas)
@@ -379,26 +385,20 @@ def validate(
 
 def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress, thetas):
     model_dir = Path(model_dir)
-    if settings.require_bound and order_statistic_index(settings.plants, settings.alpha, settings.delta) > settings.plants:
-        need = minimum_validation_size(settings.alpha, settings.delta)
-        raise BoundError(
-            f"m = {settings.plants} validation plants cannot give the bound at alpha = {settings.alpha}, "
-            f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha)"
-        )
     model_manifest = read_manifest(model_dir, "model")
     # The bound is about the settings calibrate runs: by default the ones stored with the model.
     settings = settings.with_calibration(model_settings(model_dir))
-    spec = dict(problem or model_manifest.get("problem", {}).get("spec") or {})
+    spec = dict(problem or model_manifest.spec)
     if not spec:
         raise DataError(f"{model_dir} does not record its problem; pass --problem")
     family = cached_family(spec)
     if dataset_dir is None:
-        dataset_dir = model_dataset(model_manifest)
+        dataset_dir = model_manifest.dataset_dir
     if dataset_dir is not None and not Path(dataset_dir).is_dir():
         dataset_dir = None
     if dataset_dir is not None:
         ds_manifest = read_manifest(dataset_dir, "dataset")
-        seeds = ds_manifest.get("seeds", {})
+        seeds = ds_manifest.seeds
         train_seed = seeds.get("sweep", seeds.get("seed"))
         if train_seed is not None and int(train_seed) == settings.seed and thetas is None:
             raise ConfigError(
@@ -534,7 +534,7 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
     """Write history.parquet, final.parquet and bounds.json from the finished parts."""
     out = Path(run_dir)
     manifest = read_manifest(out, "validation")
-    s = manifest["settings"]
+    s = manifest.settings
     history = load_history(out)
     history.to_parquet(out / "history.parquet", index=False)
     traj_parts = sorted((out / "parts").glob("traj-*.parquet"))
@@ -564,11 +564,11 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
                 entry["error"] = str(exc)
             bounds[f"{lm} vs {om}"] = entry
     write_json(out / "bounds.json", bounds)
-    model_dir = manifest.get("inputs", {}).get("model_dir")
+    model_dir = manifest.model_dir
     if model_dir and Path(model_dir).is_dir() and manifest.get("covers") is not None:
         record_validation(model_dir, {
             "validation": str(out.resolve()), "covers": manifest["covers"], "m": int(len(wide)),
-            "alpha": s["alpha"], "delta": s["delta"], "model_sha256": manifest["inputs"].get("model_sha256"),
+            "alpha": s["alpha"], "delta": s["delta"], "model_sha256": manifest.inputs.get("model_sha256"),
             "bounds": {name: (e["bound"] or {}).get("bound") for name, e in bounds.items()},
         })
     return bounds

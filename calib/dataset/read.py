@@ -10,7 +10,7 @@ import numpy as np
 
 from calib.dataset.store import RunStore, part_name, transfer_name
 from calib.errors import DataError
-from calib.manifest import read_manifest
+from calib.manifest import Manifest, read_manifest
 
 BASE_COLUMNS = ("instance", "f", "rank", "ok", "reason")
 
@@ -35,12 +35,12 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include
     store = RunStore(run_dir)
     finished = store.finished()
     if require_complete:
-        total = int(manifest.get("plan", {}).get("n", len(finished)))
+        total = int(manifest.section("plan").get("n", len(finished)))
         if len(finished) < total:
             raise DataError(f"{run_dir} holds {len(finished)} of {total} plants; run the sweep command again to finish it")
     names = _names(manifest)
     transferred = store.finished_transfers() if include_transfer else {}
-    keep = int(manifest.get("settings", {}).get("keep", 0)) or None
+    keep = int(manifest.settings.get("keep", 0)) or None
     frames = []
     for instance in sorted(finished):
         frame = _read_part(store.parts / part_name(instance), instance)
@@ -77,12 +77,8 @@ def _rank_with_transfer(own, transfer, keep: int | None):
     return ranked
 
 
-def _names(manifest: dict[str, Any]) -> dict[str, list[str]]:
-    problem = manifest.get("problem", {})
-    return {
-        "theta": [v["name"] for v in problem.get("theta_space", [])],
-        "x": [v["name"] for v in problem.get("x_space", [])],
-    }
+def _names(manifest: Manifest) -> dict[str, list[str]]:
+    return {which: [v["name"] for v in manifest.problem.get(f"{which}_space", [])] for which in ("theta", "x")}
 
 
 def dataset_info(run_dir: str | Path) -> dict[str, Any]:
@@ -110,9 +106,9 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
     transfers = store.finished_transfers()
     return {
         "run_dir": str(run_dir),
-        "problem": manifest.get("problem", {}).get("name", "?"),
-        "settings": manifest.get("settings", {}),
-        "plan": manifest.get("plan", {}),
+        "problem": manifest.problem.get("name", "?"),
+        "settings": manifest.settings,
+        "plan": manifest.section("plan"),
         "plants": len(planned),
         "done": len(finished),
         "pending": len(pending),

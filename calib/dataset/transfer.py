@@ -130,7 +130,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
     from calib.problems import cached_family
 
     finished = store.finished()
-    planned = int(manifest.get("plan", {}).get("n", len(finished)))
+    planned = int(manifest.section("plan").get("n", len(finished)))
     if len(finished) < planned:
         raise DataError(
             f"{run_dir} holds {len(finished)} of {planned} plants; finish the sweep (run its command again) "
@@ -144,7 +144,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
             f"{run_dir} holds a transfer pass with nearest = {old.get('nearest')}, refusing to mix it with "
             f"nearest = {nearest}; use the same setting"
         )
-    family = cached_family(manifest["problem"]["spec"])
+    family = cached_family(manifest.spec)
     data = load_dataset(run_dir, include_transfer=False)
     ok = data[data["ok"].astype(bool)]
     best = ok.sort_values(["instance", "rank"], kind="stable").groupby("instance", sort=True).head(1)
@@ -154,7 +154,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
     thetas = best[theta_cols].to_numpy(float)
     X_best = best[x_cols].to_numpy(float)
     unit = family.theta_space.to_unit(thetas)
-    settings_sweep = manifest.get("settings", {})
+    settings_sweep = manifest.settings
     decimals = int(settings_sweep.get("decimals", 6))
     done = store.finished_transfers()
     tasks = []
@@ -171,7 +171,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         fresh = distinct_in_order(u, len(u), decimals)
         others = others[fresh[fresh >= len(own)] - len(own)]
         tasks.append(TransferTask(
-            int(instance), tuple(map(float, thetas[row])), dict(family.spec), int(manifest["seeds"]["sweep"]),
+            int(instance), tuple(map(float, thetas[row])), dict(family.spec), int(manifest.seeds["sweep"]),
             int(settings_sweep.get("budget", 0)), tuple(int(ids[j]) for j in others),
             tuple(tuple(map(float, X_best[j])) for j in others),
         ))

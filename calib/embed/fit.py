@@ -135,7 +135,7 @@ def train_model(dataset_dir: str | Path, output_dir: str | Path, kind: str = "au
     frame, space, manifest = read_dataset(dataset_dir)
     emb = fit_embedding(frame, space, kind=kind, settings=settings, callback=callback)
     report = reconstruction_report(emb, frame)
-    emb.save(output_dir, problem=manifest.get("problem"),
+    emb.save(output_dir, problem=manifest.problem,
              inputs={"dataset_dir": str(Path(dataset_dir).resolve()),
                      "dataset_created": manifest.get("created"), "dataset_transfer": manifest.get("transfer")},
              summary=report)

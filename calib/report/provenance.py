@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import hashlib
 import shlex
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from calib.manifest import Manifest, sha256_file
 from calib.report.runs import Run
 
 
@@ -18,23 +18,14 @@ def command_line(manifest: Mapping[str, Any]) -> str:
     return str(cmd or "")
 
 
-def fmu_checksums(manifest: Mapping[str, Any]) -> list[tuple[str, str]]:
+def fmu_checksums(manifest: Manifest) -> list[tuple[str, str]]:
     """sha256 of FMU files a manifest names (inputs, problem options), computed now, when they exist."""
-    found: list[tuple[str, str]] = []
-    candidates = []
-    inputs = manifest.get("inputs")
-    if isinstance(inputs, Mapping):
-        candidates += [(f"inputs.{k}", v) for k, v in inputs.items()]
-    problem = manifest.get("problem")
-    spec = problem.get("spec") if isinstance(problem, Mapping) else None
-    options = (spec or problem or {}).get("options") if isinstance(spec or problem, Mapping) else None
+    options = (manifest.spec or manifest.problem).get("options")
+    candidates = [(f"inputs.{k}", v) for k, v in manifest.inputs.items()]
     if isinstance(options, Mapping):
         candidates += [(f"problem options.{k}", v) for k, v in options.items()]
-    for where, value in candidates:
-        if isinstance(value, str) and value.endswith(".fmu") and Path(value).is_file():
-            digest = hashlib.sha256(Path(value).read_bytes()).hexdigest()
-            found.append((f"{where} = {value} (file as it is now)", digest))
-    return found
+    return [(f"{where} = {value} (file as it is now)", sha256_file(value)) for where, value in candidates
+            if isinstance(value, str) and value.endswith(".fmu") and Path(value).is_file()]
 
 
 def checksums(obj: Any, path: str = "") -> list[tuple[str, str]]:

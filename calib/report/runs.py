@@ -16,7 +16,7 @@ import pandas as pd
 import pyarrow as pa
 
 from calib.errors import DataError
-from calib.manifest import KINDS, MANIFEST, read_manifest
+from calib.manifest import KINDS, MANIFEST, Manifest, read_manifest
 
 ORDER = {kind: i for i, kind in enumerate(("demo", "benchmark", "dataset", "model", "calibration", "validation", "simulation"))}
 
@@ -27,7 +27,7 @@ class Run:
 
     path: Path
     kind: str
-    manifest: dict[str, Any]
+    manifest: Manifest
     rel: str
     """Path relative to the report root, for display."""
     problems: list[str] = field(default_factory=list)
@@ -39,13 +39,11 @@ class Run:
 
     @property
     def problem(self) -> dict[str, Any]:
-        p = self.manifest.get("problem")
-        return p if isinstance(p, dict) else {}
+        return self.manifest.problem
 
     @property
     def settings(self) -> dict[str, Any]:
-        s = self.manifest.get("settings")
-        return s if isinstance(s, dict) else {}
+        return self.manifest.settings
 
     def file(self, name: str) -> Path | None:
         path = self.path / name
@@ -90,7 +88,7 @@ def find_runs(root: str | os.PathLike) -> list[Run]:
         try:
             manifest = read_manifest(path)
         except DataError as exc:
-            runs.append(Run(path, "unreadable", {}, rel, [str(exc)]))
+            runs.append(Run(path, "unreadable", Manifest(), rel, [str(exc)]))
             continue
         kind = manifest.get("kind")
         if kind not in KINDS:
@@ -114,7 +112,7 @@ def linked_runs(runs: list[Run]) -> list[Run]:
     queue = list(runs)
     while queue:
         run = queue.pop(0)
-        inputs = run.manifest.get("inputs") if isinstance(run.manifest.get("inputs"), dict) else {}
+        inputs = run.manifest.inputs
         for key in LINK_KEYS:
             target = inputs.get(key) or run.manifest.get(key)
             if not isinstance(target, str) or not target:

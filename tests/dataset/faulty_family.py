@@ -6,7 +6,8 @@ theta = (mode, a). f(x; theta) = sum((x - a)^2), x in [-1, 1]^2, except by mode 
 file in ``marker_dir`` remembers the attempt); 4 a segfault; 5 experiments with x2 > 0.3 fail with
 a SimulationError (a failed experiment, recorded as data); 6 returns NaN for x[0] > 0.5; 7 raises on the 4th experiment of the plant; 8 raises while a
 file ``broken`` exists in ``marker_dir``,
-the worker process exits (a fault the user fixes between runs).
+the worker process exits (a fault the user fixes between runs); 9 the FMU cannot load (FMUError:
+a configuration error, the command stops).
 ``delay`` seconds are slept per experiment, to make plants last long enough to interrupt.
 """
 
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import SimulationError
+from calib.errors import FMUError, SimulationError
 from calib.problems.base import BaseFamily, Evaluation
 from calib.space import Space, Variable
 
@@ -31,7 +32,7 @@ class FaultyFamily(BaseFamily):
         self.marker_dir = marker_dir
         self.delay = float(delay)
         self._calls: dict[float, int] = {}
-        self.theta_space = Space((Variable("mode", 0.0, 8.0), Variable("a", -1.0, 1.0)))
+        self.theta_space = Space((Variable("mode", 0.0, 9.0), Variable("a", -1.0, 1.0)))
         self.x_space = Space((Variable("x1", -1.0, 1.0), Variable("x2", -1.0, 1.0)))
         self.failure_value = 99.0
 
@@ -56,6 +57,8 @@ class FaultyFamily(BaseFamily):
             ctypes.string_at(0)
         if mode == 8 and (Path(self.marker_dir) / "broken").exists():
             os._exit(1)
+        if mode == 9:
+            raise FMUError("faulty.fmu has no binary for this platform")
         if mode == 7:
             self._calls[a] = self._calls.get(a, 0) + 1
             if self._calls[a] == 4:

@@ -42,7 +42,7 @@ def test_train_command_writes_a_loadable_model(tmp_path, make_frame):
     assert len(meta["history"]["train"]) == meta["fit"]["epochs_run"] <= 30
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["kind"] == "model" and manifest["problem"]["name"] == "rosenbrock"
-    assert manifest["inputs"]["dataset"] == str(run.resolve())
+    assert manifest["inputs"]["dataset_dir"] == str(run.resolve())
     emb = load_embedding(out)
     assert emb.decode(np.full((1, 2), 0.5)).shape == (1, 5)
 

@@ -17,7 +17,7 @@ TINY = replace(ROSENBROCK_QUICK, train_plants=24, train_budget=8000, keep=100, e
 def test_quick_rosenbrock_protocol(tmp_path):
     table = run_protocol(TINY, tmp_path / "bench", workers=2, log=lambda s: None)
     m = table["methods"]
-    assert set(m) == {"meta-glis", "glis", "stored", "nelder-mead[pca]", "floor[pca]"}
+    assert set(m) == {"meta-glis", "glis", "stored", "nelder-mead[model-pca]", "floor[model-pca]"}
     # In 20 dimensions, 30 experiments of GLIS in x stay far from the optimum; the latent space
     # learned from 24 plants puts Meta-GLIS within a few percent of the reference.
     assert m["meta-glis"]["median_rel_err@30"] < 0.05
@@ -26,7 +26,7 @@ def test_quick_rosenbrock_protocol(tmp_path):
     assert m["meta-glis"]["mean_best@30"] <= m["meta-glis"]["mean_best@10"]
     # The floor of the PCA latent (20000 experiments of DE in z) is at least as good as 30 NM steps there.
     final = pd.read_parquet(tmp_path / "bench" / "test" / "final.parquet").pivot(index="plant", columns="method", values="best_f")
-    assert np.all(final["floor[pca]"] <= final["nelder-mead[pca]"] * (1 + 1e-9))
+    assert np.all(final["floor[model-pca]"] <= final["nelder-mead[model-pca]"] * (1 + 1e-9))
     assert "meta-glis" in format_table(table)
 
 

@@ -1,3 +1,7 @@
+import os
+from pathlib import Path
+
+import pytest
 from typer.testing import CliRunner
 
 from calib_cli.main import app
@@ -57,3 +61,22 @@ def test_dataset_plan_from_toml_sweep_section(tmp_path):
 
     with pytest.raises(ConfigError, match="unknown key\\(s\\) \\['plantz'\\]"):
         sweep_section(toml)
+
+
+FAULTY = Path(__file__).resolve().parents[1] / "dataset"
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_family_that_cannot_run_stops_the_sweep_before_spending_its_budget(tmp_path, monkeypatch, workers):
+    from calib.dataset.store import RunStore
+
+    monkeypatch.syspath_prepend(str(FAULTY))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(FAULTY), os.environ.get("PYTHONPATH", "")]))
+    plan = tmp_path / "plan.csv"
+    plan.write_text("mode,a\n9,0.1\n9,0.2\n9,0.3\n")
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["dataset", "--problem", "faulty_family:make", "--plan", "table", "--plan-file", str(plan),
+                                 "--optimizer", "random", "--budget", "50", "-k", "5", "--workers", workers, "-o", str(out)])
+    assert result.exit_code == 2
+    assert result.output.strip() == "error: faulty.fmu has no binary for this platform"
+    assert not [e for e in RunStore(out).entries() if e.get("event") == "plant"]  # nothing stored as data
