@@ -143,3 +143,30 @@ def test_a_plant_that_kills_its_worker_is_retried_or_reported_after_the_others(f
         "plant-00000.parquet", "plant-00001.parquet", "plant-00003.parquet"]
     assert (tmp_path / "killed-0.400000").is_file()
     assert not (out / "final.parquet").exists()
+
+
+def test_two_extra_models_of_one_kind_keep_their_own_labels_and_histories(rosen_run, tmp_path):
+    import shutil
+
+    twin = tmp_path / "pca-twin"
+    shutil.copytree(rosen_run["pca"], twin)
+    s = ValidationSettings(**{**SMALL, "plants": 2, "methods": ("meta-glis",)},
+                           extra_models=(str(rosen_run["pca"]), str(twin)))
+    validate(rosen_run["pca"], tmp_path / "v", s, workers=1)
+    history = pd.read_parquet(tmp_path / "v" / "history.parquet")
+    sizes = history.groupby(["plant", "method"]).size().unstack()
+    assert {"meta-glis[pca]", "meta-glis[pca-twin]"} <= set(sizes.columns)
+    assert (sizes[["meta-glis", "meta-glis[pca]", "meta-glis[pca-twin]"]] == 12).all().all()  # never merged
+    with pytest.raises(ConfigError, match=r"would share a label"):
+        ValidationSettings(**SMALL, extra_models=(str(rosen_run["pca"]), f"{tmp_path}/other/pca"))
+
+
+def test_default_settings_give_a_bound_and_come_from_the_model(rosen_run):
+    from calib.calibrate import MetaGLISSettings, model_settings
+
+    s = ValidationSettings()  # the defaults are usable: m = 200 gives the bound at alpha 0.1, delta 0.05
+    assert not s.resolved and s.plants == 200
+    model = model_settings(rosen_run["pca"])
+    assert model == MetaGLISSettings()  # trained without settings: the library's defaults
+    resolved = s.with_calibration(model)
+    assert resolved.calibration() == model and resolved.glis_budget == model.budget

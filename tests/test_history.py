@@ -1,0 +1,83 @@
+"""The family driver and its table: one failure policy, best-so-far over successes only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.errors import ConfigError, SimulationError
+from calib.history import best_row, drive, frame
+from calib.optim import make_optimizer
+from calib.problems.base import BaseFamily, DeclaredFamily, Evaluation
+from calib.space import Space
+
+
+class Flaky(BaseFamily):
+    """f = x^2; x > 0.5 crashes the simulation, x < -0.8 returns NaN, x in (0.3, 0.5] a failed
+    Evaluation with its own (low) value."""
+
+    name = "flaky"
+    failure_value = 7.0
+
+    def __init__(self):
+        self.x_space = Space.box(["x"], [-1.0], [1.0])
+        self.theta_space = Space.box(["t"], [0.0], [1.0])
+
+    @property
+    def spec(self):
+        return {"name": "flaky"}
+
+    def evaluate(self, x, theta, seed=0):
+        if x[0] > 0.5:
+            raise SimulationError("fell over", fmu="flaky", time=1.0)
+        if x[0] < -0.8:
+            return float("nan")
+        if x[0] > 0.3:
+            return Evaluation(-5.0, False, "stopped early", {"t_stop": 1.0})
+        return Evaluation(float(x[0] ** 2), True, "", {"t_stop": 2.0})
+
+
+def test_failures_are_rows_with_reasons_and_never_the_best():
+    fam = Flaky()
+    opt = make_optimizer("stored", [-1.0], [1.0], points=[[0.2], [0.9], [-0.9], [0.4], [0.1]])
+    h = frame(drive(opt, fam, [0.5], 5), fam.x_space.names, "stored")
+    assert h["ok"].tolist() == [True, False, False, False, True]
+    assert h["reason"].tolist() == ["", "SimulationError: fell over", "objective returned nan", "stopped early", ""]
+    # Penalised values: the family's failure value where it gave none, its own value otherwise.
+    np.testing.assert_allclose(h["f"], [0.04, 7.0, 7.0, -5.0, 0.01])
+    np.testing.assert_allclose(h["best_so_far"], [0.04, 0.04, 0.04, 0.04, 0.01])
+    assert best_row(h)["x.x"] == 0.1 and h["info.t_stop"].tolist()[0] == 2.0
+
+
+def test_a_configuration_error_is_not_data():
+    class Broken(Flaky):
+        def evaluate(self, x, theta, seed=0):
+            raise ConfigError("misspelled key 'T_exq'")
+
+    with pytest.raises(ConfigError, match="T_exq"):
+        drive(make_optimizer("random", [-1.0], [1.0]), Broken(), [0.5], 3)
+
+
+def test_a_factory_object_returning_floats_is_a_family():
+    class Plain:
+        x_space = Space.box(["x"], [-1.0], [1.0])
+        theta_space = Space.box(["t"], [0.0], [1.0])
+        spec = {"name": "plain"}
+
+        def evaluate(self, x, theta, seed=0):
+            return float((x[0] - theta[0]) ** 2)
+
+    fam = DeclaredFamily(Plain())
+    assert not fam.vectorised and not fam.closed_loop and fam.warm_start is None
+    r = drive(make_optimizer("glis", [-1.0], [1.0], seed=1, n_initial=4), fam, [0.3], 8)
+    assert r.ok.all() and r.best_f < 0.05
+
+
+def test_vectorised_families_evaluate_whole_populations():
+    from calib.problems.rosenbrock import RosenbrockFamily
+
+    fam = RosenbrockFamily(3)
+    theta = fam.sample_theta(1, 0)[0]
+    r = drive(make_optimizer("de", fam.x_space.lower, fam.x_space.upper, seed=0), fam, theta, 600)
+    assert len(r.F) == 600 and r.ok.all()
+    np.testing.assert_allclose(r.F, fam.values(r.X, theta))
