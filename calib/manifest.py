@@ -20,7 +20,8 @@ from typing import Any, Mapping
 from calib.errors import DataError
 
 MANIFEST = "manifest.json"
-KINDS = ("dataset", "model", "calibration", "validation", "simulation", "benchmark", "demo")
+KINDS = ("dataset", "model", "calibration", "validation", "simulation", "benchmark", "demo", "session")
+"""Run kinds; ``session``: an external ask/tell calibration session."""
 
 _PACKAGES = ("calib", "numpy", "scipy", "pandas", "pyarrow", "torch", "casadi", "fmpy", "osqp", "control", "dask", "plotly")
 

@@ -28,13 +28,9 @@ from calib.errors import ConfigError, DataError
 from calib.manifest import read_manifest
 from calib.settings import settings_from_mapping
 
-RunDir = "str | os.PathLike | Any"
-"""A run directory: a path, or a result object with a ``path``."""
-
-
 def run_path(run: Any) -> Path:
     """The directory of a path or of a result object."""
-    return Path(run.path) if hasattr(run, "path") else Path(run)
+    return Path(run) if isinstance(run, (str, os.PathLike)) else Path(run.path)
 
 
 def _settings(cls: type, value: Any, owner: str) -> Any:

@@ -36,11 +36,6 @@ def settings_dict(settings: Any) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(settings).items()}
 
 
-def settings_to_dict(settings: Any) -> dict[str, Any]:
-    out = dataclasses.asdict(settings)
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
-
-
 def check_int(name: str, value: Any, low: int, high: float = float("inf")) -> int:
     if isinstance(value, bool) or not float(value).is_integer() or not low <= value <= high:
         raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")

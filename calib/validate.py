@@ -405,6 +405,14 @@ def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, sched
                 f"validation seed {settings.seed} equals the training sweep's seed: the validation plants "
                 "would be the training plants; choose another --seed"
             )
+    # Methods the family or the model cannot serve are refused before any experiment runs.
+    if "glis-warm" in settings.methods and family.warm_start is None:
+        raise ConfigError(f"problem {family.name!r} has no warm_start point for glis-warm")
+    needs_data = sorted({"stored", "nearest", "cmaes"} & set(settings.methods))
+    if settings.initial != "lhs" and dataset_dir is None:
+        needs_data.append(f"Meta-GLIS with initial design {settings.initial!r}")
+    if needs_data and dataset_dir is None:
+        raise DataError(f"method(s) {needs_data} need the training dataset, which the model does not name; pass it")
     if thetas is None and settings.outside > 0:
         thetas = sample_outside(family.theta_space, settings.plants, settings.seed, settings.outside)
     elif thetas is None:

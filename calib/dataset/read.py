@@ -12,9 +12,6 @@ from calib.dataset.store import RunStore, part_name, transfer_name
 from calib.errors import DataError
 from calib.manifest import Manifest, read_manifest
 
-BASE_COLUMNS = ("instance", "f", "rank", "ok", "reason")
-
-
 def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include_transfer: bool = True):
     """The dataset of a sweep as one DataFrame, one row per stored point.
 

@@ -434,24 +434,3 @@ def coordinate_pairs(names: Sequence[str], spread: np.ndarray | None = None, lim
     chosen = order[: min(n, 2 * limit)]
     pairs = [(int(chosen[i]), int(chosen[i + 1])) for i in range(0, len(chosen) - 1, 2)]
     return pairs[:limit]
-
-
-def reconstruction_error(X: np.ndarray, X_hat: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Root-mean-square reconstruction error per coordinate, as a fraction of its range."""
-    X, X_hat = np.asarray(X, float), np.asarray(X_hat, float)
-    span = np.asarray(upper, float) - np.asarray(lower, float)
-    return np.sqrt(np.mean(((X_hat - X) / span) ** 2, axis=0))
-
-
-def normalised_columns(A: np.ndarray) -> np.ndarray:
-    """Columns of A scaled to unit Euclidean norm (a zero column stays zero)."""
-    A = np.asarray(A, dtype=float)
-    norms = np.linalg.norm(A, axis=0)
-    return A / np.where(norms > 0, norms, 1.0)
-
-
-def downsample(n: int, limit: int, seed: int = 0) -> np.ndarray:
-    """Indices of at most ``limit`` of ``n`` points, seeded, in original order."""
-    if n <= limit:
-        return np.arange(n)
-    return np.sort(np.random.default_rng(seed).choice(n, size=limit, replace=False))

@@ -21,10 +21,6 @@ from calib.report import figdata as D
 from calib.report import figures as F
 from calib.report.runs import Run
 
-MAX_SCATTER = 2000
-"""Points per scatter cloud: keeps a 100-plant page well under 10 MB."""
-
-
 @dataclass
 class Table:
     title: str

@@ -40,13 +40,19 @@ def dcmotor(tmp_path_factory) -> Path:
 def test_validate_and_report_run_on_a_toml_family(dcmotor):
     val = dcmotor / "validation"
     out = _ok(["validate", str(dcmotor / "model"), "-o", str(val), "-m", "2", "--reference", "random",
-               "--reference-budget", "4", "--no-bound", "--workers", "1"])
+               "--reference-budget", "4", "--no-bound", "--workers", "1", "--method", "meta-glis", "--method", "glis",
+               "--method", "nearest"])
     # The validation ran the model's own Meta-GLIS settings, and says so.
     assert "budget=4" in out and "n_initial=2" in out
     traj = pd.read_parquet(val / "trajectories.parquet")
     assert {"omega", "omega_ref", "V"} <= set(traj.columns) and not {"p", "psi"} & set(traj.columns)
     history = pd.read_parquet(val / "history.parquet")
+    assert set(history["method"]) == {"random", "meta-glis", "glis", "nearest"}
     assert history.groupby(["plant", "method"]).size().max() == 4
+    # A method the family cannot serve is one line, before any experiment.
+    bad = runner.invoke(app, ["validate", str(dcmotor / "model"), "-o", str(dcmotor / "v2"), "-m", "2", "--no-bound",
+                              "--method", "glis-warm", "--workers", "1"])
+    assert bad.exit_code == 2 and "has no warm_start point" in bad.output and "Traceback" not in bad.output
     # The report renders in a process that never imports torch (the latent views are stored).
     code = ("import sys; from calib.report import render_report; "
             f"s = render_report({str(dcmotor)!r}, {str(dcmotor / 'report.html')!r}); "

@@ -76,7 +76,7 @@ def test_settings_reject_unknown_keys_and_bad_values():
         AutoencoderSettings(lam=1.5)
     with pytest.raises(ConfigError, match="lr_final"):
         AutoencoderSettings(lr=1e-3, lr_final=1e-2)
-    with pytest.raises(ConfigError, match="unknown PCASettings"):
+    with pytest.raises(ConfigError, match="unknown setting .epochs. for PCASettings"):
         PCASettings.from_dict({"epochs": 3})
     assert AutoencoderSettings.from_dict(AutoencoderSettings(hidden=(8, 4)).to_dict()) == AutoencoderSettings(hidden=(8, 4))
 

@@ -159,17 +159,8 @@ def test_trajectory_bands_count_failed_runs_and_average_the_rest():
     np.testing.assert_allclose(bands["p_ref"].mean, t)
 
 
-def test_latent_helpers_closed_forms():
-    A = np.array([[3.0, 0.0], [4.0, 0.0]])
-    np.testing.assert_allclose(D.normalised_columns(A), [[0.6, 0.0], [0.8, 0.0]])
-    X = np.zeros((2, 2))
-    X_hat = np.array([[1.0, 0.0], [-1.0, 2.0]])
-    np.testing.assert_allclose(D.reconstruction_error(X, X_hat, np.zeros(2), np.array([2.0, 4.0])),
-                               [0.5, math.sqrt(0.125)])
+def test_coordinate_pairs_take_the_most_varied_first():
     assert D.coordinate_pairs(["a", "b", "c", "d"], np.array([0.1, 0.4, 0.3, 0.2])) == [(1, 2), (3, 0)]
-    idx = D.downsample(100, 10, seed=1)
-    assert len(idx) == 10 and np.all(np.diff(idx) > 0)
-    np.testing.assert_array_equal(idx, D.downsample(100, 10, seed=1))
 
 
 def test_histogram_panel_outline_steps_exactly_over_each_bin():
