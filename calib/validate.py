@@ -306,13 +306,23 @@ TRAJECTORY_POINTS = 800
 
 
 def best_trajectories(family: Any, theta: np.ndarray, seed: int, history: pd.DataFrame, plant: int) -> pd.DataFrame:
-    """Re-run each method's best x on the plant (same experiment seed) and keep the trajectories."""
+    """Re-run each method's best x on the plant (same experiment seed) and keep the trajectories.
+
+    The re-runs go through the driver's classification too: one that fails leaves its method
+    without a trajectory (the experiment itself is already in the history), a configuration
+    error stops the validation."""
+    from calib.optim.base import experiment
+
     names = [f"x.{n}" for n in family.x_space.names]
     frames = []
     for method, h in history.groupby("method", sort=True):
         ok = h[h["ok"]]
         best = (ok if len(ok) else h).sort_values("f", kind="stable").iloc[0]
-        res = family.experiment(best[names].to_numpy(float), theta, seed)
+        runs: list[Any] = []
+        experiment(lambda: runs.append(family.experiment(best[names].to_numpy(float), theta, seed)) or 0.0)
+        if not runs:
+            continue
+        res = runs[0]
         cols = res.columns(family.output_names, family.input_names)
         n = len(cols["t"])
         keep = np.unique(np.linspace(0, n - 1, min(n, TRAJECTORY_POINTS)).round().astype(int)) if n else np.arange(0)

@@ -10,18 +10,18 @@ Two shapes exist:
   differential evolution and Nelder-Mead). ``drive(evaluate, budget)`` hands it an evaluate
   function that records every point, so the history is the same kind of object.
 
-:func:`run` is only a loop over either shape.
+:func:`run` is the one evaluation driver of calib: a loop over either shape in which every
+experiment goes through :func:`experiment`, the only place where a failure becomes data
+(Optuna's ``_run_trial``). One failure policy:
 
-Failed evaluations are data. A value told to an optimiser is a float or an
-:class:`calib.problems.base.Evaluation`:
+- a configuration error (the family cannot run at all) propagates: the command stops;
+- a transient error (timeout, dead worker) is retried a bounded number of times;
+- any other exception, NaN or inf is a failed experiment, recorded with its reason.
 
-- a finite value from a failed evaluation (``Evaluation(ok=False)``, e.g. the MPC crash cost
-  20.73) is kept as the family's own penalty;
-- a non-finite value (NaN, inf) is a failure whose *penalised value* is the worst finite value
-  told so far plus a margin of 10 % of the finite range (or ``max(0.1 |worst|, 1)`` when all
-  finite values are equal, and 0 while nothing finite has been seen). Penalised values are
-  recomputed from the whole history whenever they are read, so a failure always stays above
-  every finite value, whatever order the values arrive in.
+A failure's *penalised value*: its own finite value if it has one (the MPC crash cost 20.73),
+else the family's ``failure_value`` when finite, else the worst finite value told so far plus a
+margin of 10 % of the finite range (``max(0.1 |worst|, 1)`` when all finite values are equal, 0
+while nothing finite has been seen), recomputed from the whole history whenever it is read.
 
 The raw value, the ``ok`` flag and the reason stay in the history; the best point is chosen
 among successful evaluations only.

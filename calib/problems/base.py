@@ -132,10 +132,6 @@ class BaseFamily:
     def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
         raise ConfigError(f"problem {self.name!r} has no closed-loop experiment to simulate")
 
-    def evaluate_batch(self, X: np.ndarray, theta: np.ndarray, seed: int = 0) -> list[Evaluation]:
-        X = np.atleast_2d(X)
-        return [self.evaluate(x, theta, seed) for x in X]
-
     def guard(self, value: float, info: Mapping[str, Any] | None = None) -> Evaluation:
         """Turn a raw value into an Evaluation, recording NaN or inf as a failure."""
         value = float(value)

@@ -74,7 +74,3 @@ class CurvedFamily(BaseFamily):
     def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation:
         x = self.x_space.check(x)
         return self.guard(self.values(x[None, :], theta)[0])
-
-    def evaluate_batch(self, X: np.ndarray, theta: np.ndarray, seed: int = 0) -> list[Evaluation]:
-        X = self.x_space.check(np.atleast_2d(X))
-        return [self.guard(v) for v in self.values(X, theta)]

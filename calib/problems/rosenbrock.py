@@ -50,10 +50,6 @@ class RosenbrockFamily(BaseFamily):
         x = self.x_space.check(x)
         return self.guard(rosenbrock_values(x[None, :], theta)[0])
 
-    def evaluate_batch(self, X: np.ndarray, theta: np.ndarray, seed: int = 0) -> list[Evaluation]:
-        X = self.x_space.check(np.atleast_2d(X))
-        return [self.guard(v) for v in rosenbrock_values(X, theta)]
-
     def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Raw vectorised values, for optimisers that evaluate whole populations."""
         return rosenbrock_values(X, theta)

@@ -13,8 +13,7 @@ def test_rosenbrock_matches_formula_by_hand():
     expected = 100 * (-1.0 - 0.25) ** 2 + 2 * (1.0 - 0.5) ** 2 + 100 * (2.0 - 1.0) ** 2 + 2 * (3.0 + 1.0) ** 2
     fam = RosenbrockFamily(3)
     assert fam.evaluate(x, theta).value == pytest.approx(expected)
-    batch = fam.evaluate_batch(np.stack([x, x]), theta)
-    assert [e.value for e in batch] == pytest.approx([expected, expected])
+    assert fam.vectorised and fam.values(np.stack([x, x]), theta) == pytest.approx([expected, expected])
 
 
 def test_rosenbrock_spaces_follow_reference():
