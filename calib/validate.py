@@ -12,7 +12,6 @@ where it stopped when run again with the same settings.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
@@ -28,7 +27,8 @@ from calib.dataset.executors import Crash, run_tasks
 from calib.dataset.plan import plant_seeds
 from calib.errors import BoundError, ConfigError, DataError
 from calib.history import drive, frame as history_frame
-from calib.manifest import DirLock, read_manifest, write_json, write_manifest
+from calib.dataset.store import RunStore
+from calib.manifest import read_manifest, write_json, write_manifest
 from calib.problems import cached_family
 from calib.problems.base import BaseFamily, Family
 from calib.space import Space, fingerprint
@@ -388,12 +388,16 @@ def validate(
             f"m = {settings.plants} validation plants cannot give the bound at alpha = {settings.alpha}, "
             f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha)"
         )
-    with DirLock(out_dir, "validation"):
-        return _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress,
+    store = RunStore(out_dir, "validation")
+    store.lock()
+    try:
+        return _validate(store, model_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress,
                          thetas)
+    finally:
+        store.unlock()
 
 
-def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress, thetas):
+def _validate(store, model_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress, thetas):
     model_dir = Path(model_dir)
     model_manifest = read_manifest(model_dir, "model")
     # The bound is about the settings calibrate runs: by default the ones stored with the model.
@@ -431,8 +435,8 @@ def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, sched
     if len(thetas) != settings.plants:
         raise ConfigError(f"{len(thetas)} theta rows given for {settings.plants} plants")
 
-    out = Path(out_dir)
-    parts = out / "parts"
+    out = store.run_dir
+    parts = store.parts
     key = fingerprint({"settings": settings.to_dict(), "spec": spec, "model": str(model_dir.resolve()), "thetas": thetas.tolist()})
     model_sha = _model_sha256(model_dir)
     manifest_path = out / "manifest.json"
@@ -448,8 +452,7 @@ def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, sched
                 f"{out} holds a validation of another fit of the model in {model_dir} (the model was refitted "
                 f"since, its files changed): use a new --out directory, or remove {out} to validate the new fit"
             )
-    parts.mkdir(parents=True, exist_ok=True)
-    _check_writable(parts)
+    store.ensure_writable()
     write_manifest(
         out,
         "validation",
@@ -477,13 +480,18 @@ def _validate(model_dir, out_dir, settings, problem, dataset_dir, workers, sched
     crashed: dict[int, str] = {}
     for task, frame in run_tasks(tasks, run_plant, _plant_number, workers=workers, scheduler=scheduler,
                                  dask_workers=dask_workers):
+        plant = int(task["plant"])
         if isinstance(frame, Crash):
-            crashed[task["plant"]] = frame.reason
+            crashed[plant] = frame.reason
+            store.append({"event": "crashed", "instance": plant, "reason": frame.reason})
             continue
         traj = frame.attrs.pop("trajectories", None)
         if traj is not None and len(traj):
-            _write_part(parts / f"traj-{task['plant']:05d}.parquet", traj)
-        _write_part(parts / f"plant-{task['plant']:05d}.parquet", frame)
+            store.write_part(plant, traj, f"traj-{plant:05d}.parquet")
+        # The part is the record of a finished plant (validations of calib 0.1 have no journal).
+        store.write_part(plant, frame, f"plant-{plant:05d}.parquet")
+        store.append({"event": "plant", "instance": plant, "rows": int(len(frame)),
+                      "failed_evaluations": int((~frame["ok"].astype(bool)).sum())})
         done += 1
         if progress:
             progress(done, settings.plants)
@@ -520,21 +528,6 @@ def _model_sha256(model_dir: Path) -> str:
             h.update(path.name.encode())
             h.update(path.read_bytes())
     return h.hexdigest()
-
-
-def _check_writable(path: Path) -> None:
-    probe = path / ".write-test"
-    try:
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        raise DataError(f"cannot write to {path}: {exc.strerror}") from None
-
-
-def _write_part(path: Path, frame: pd.DataFrame) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
 
 
 def _plant_number(task: Mapping[str, Any]) -> int:

@@ -76,10 +76,12 @@ def _short(value: Any) -> str:
 
 
 class RunStore:
-    """Reads and writes one sweep run directory."""
+    """Reads and writes one run directory of plants: a sweep's (``open`` checks it resumes the same
+    sweep) or a validation's (its own resume check); ``what`` names the run in a lock refusal."""
 
-    def __init__(self, run_dir: str | os.PathLike):
+    def __init__(self, run_dir: str | os.PathLike, what: str = "sweep"):
         self.run_dir = Path(run_dir)
+        self.what = what
         self.parts = self.run_dir / PARTS
         self.journal = self.run_dir / JOURNAL
 
@@ -125,11 +127,11 @@ class RunStore:
                 )
             if not resume and self.finished():
                 raise DataError(f"{self.run_dir} already holds finished plants and resume is off; use another --out directory")
-            self._ensure_writable()
+            self.ensure_writable()
             return True
         if self.run_dir.exists() and any(p.name != LOCK for p in self.run_dir.iterdir()):
             raise DataError(f"{self.run_dir} exists, is not empty and holds no dataset manifest; use another --out directory")
-        self._ensure_writable()
+        self.ensure_writable()
         tmp = self._tmp_path(self.run_dir, PLAN)
         plan.to_frame().to_parquet(tmp, index=False)
         os.replace(tmp, self.run_dir / PLAN)
@@ -140,14 +142,14 @@ class RunStore:
     def lock(self) -> None:
         """Hold the run directory for this process; a second sweep into it is refused."""
         if getattr(self, "_lock", None) is None:
-            self._lock = DirLock(self.run_dir, "sweep").acquire()
+            self._lock = DirLock(self.run_dir, self.what).acquire()
 
     def unlock(self) -> None:
         if getattr(self, "_lock", None) is not None:
             self._lock.release()
             self._lock = None
 
-    def _ensure_writable(self) -> None:
+    def ensure_writable(self) -> None:
         try:
             self.parts.mkdir(parents=True, exist_ok=True)
             fd, probe = tempfile.mkstemp(dir=self.parts, prefix=".probe-", suffix=".tmp")

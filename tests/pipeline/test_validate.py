@@ -170,3 +170,12 @@ def test_default_settings_give_a_bound_and_come_from_the_model(rosen_run):
     assert model == MetaGLISSettings()  # trained without settings: the library's defaults
     resolved = s.with_calibration(model)
     assert resolved.calibration() == model and resolved.glis_budget == model.budget
+
+
+def test_a_second_validation_into_a_directory_being_written_is_refused(rosen_run, tmp_path):
+    from calib.manifest import DirLock
+
+    with DirLock(tmp_path / "v", "validation"):
+        with pytest.raises(DataError, match="another validation .* is writing"):
+            validate(rosen_run["pca"], tmp_path / "v", ValidationSettings(**SMALL), workers=1)
+    assert not (tmp_path / "v" / "manifest.json").exists()
