@@ -71,6 +71,10 @@ def test_failed_experiments_and_failed_plants_are_rows_with_reasons(tmp_path):
     assert info["experiment_failures"]["SimulationError: plant fell over"] == len(bad)
     journal = {e["instance"]: e for e in RunStore(out).finished().values()}
     assert journal[1]["attempts"] == 2 and journal[1]["status"] == "failed"
+    # Every worker death is journaled with the plants that were running, and counted.
+    deaths = [e for e in RunStore(out).entries() if e.get("event") == "worker_died"]
+    assert deaths and all(e["instances"] for e in deaths) and summary.worker_deaths == len(deaths)
+    assert info["worker_deaths"] == len(deaths)
     assert journal[0]["status"] == "ok"
 
 
@@ -125,6 +129,12 @@ def test_kill_9_of_the_run_then_rerun_gives_the_uninterrupted_dataset(tmp_path):
     resumed = load_dataset(out)
     _check_rows(resumed, list(range(12)))
     assert len(resumed) == 12 * 4
+    # The journal keeps both sessions, the killed one too, and the plants it left in flight.
+    info = dataset_info(out)
+    assert info["sessions"] == 2 and info["interrupted_plants"] >= 1
+    info_text = subprocess.run([sys.executable, "-m", "calib", "dataset", "info", str(out)], capture_output=True,
+                               text=True, timeout=60).stdout
+    assert "over 2 session(s)" in info_text and "interrupted by a stopped session" in info_text
     ref = tmp_path / "uninterrupted"
     run_sweep(_faulty(tmp_path, 0.03), ref, plan="table", plan_file=plan,
               settings=SweepSettings(optimizer="random", budget=10, keep=4), workers=1)
