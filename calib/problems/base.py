@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Protocol, runtime_checkable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -44,8 +44,7 @@ class Evaluation:
     """Scalar extras (cost breakdown, iteration counts) stored beside the value."""
 
 
-@runtime_checkable
-class Family(Protocol):
+class BaseFamily:
     """A family of optimisation problems min_x f(x; theta), theta ~ p(theta).
 
     Besides f, a family declares what else it can do, so generic code asks the declaration
@@ -58,55 +57,18 @@ class Family(Protocol):
     - ``default_x``, ``default_theta``: a good configuration and a nominal plant (None: the box
       centre); ``warm_start``: a known good x to start a search from (None: none);
     - ``describe()``: what a manifest records to identify the family (FMU checksum included).
+
+    The defaults declared here: uniform p(theta), no batch formula, no trajectories, no default
+    point, no warm start.
     """
 
-    name: str
+    name: str = "family"
     theta_space: Space
     """Box of the parameters; p(theta) is uniform on it unless the family says otherwise."""
     x_space: Space
     """Box of the decision variables."""
-    failure_value: float
-    """Value told to optimisers for an evaluation that failed without a value of its own."""
-    vectorised: bool
-    output_names: tuple[str, ...]
-    input_names: tuple[str, ...]
-    default_x: np.ndarray | None
-    default_theta: np.ndarray | None
-    warm_start: np.ndarray | None
-
-    @property
-    def spec(self) -> dict[str, Any]:
-        """JSON-able description from which :func:`resolve_family` rebuilds the family."""
-        ...
-
-    def sample_theta(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
-        """Draw ``n`` parameter vectors from p(theta), shape (n, theta_space.dim)."""
-        ...
-
-    def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation | float:
-        """Evaluate f(x; theta) for one x. ``seed`` drives any noise of the experiment."""
-        ...
-
-    def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """Raw values of the rows of X (only when ``vectorised``)."""
-        ...
-
-    def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
-        """One closed-loop experiment with its trajectories (only for closed-loop families)."""
-        ...
-
-    def describe(self) -> dict[str, Any]:
-        ...
-
-
-class BaseFamily:
-    """The declared defaults of a family: uniform p(theta), no batch formula, no trajectories."""
-
-    name: str = "family"
-    theta_space: Space
-    x_space: Space
     failure_value: float = float("inf")
-    """Subclasses set a finite value; inf is replaced by the worst seen plus a margin."""
+    """Value told for a failed experiment without a value of its own (inf: the worst seen plus a margin)."""
     vectorised: bool = False
     output_names: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
@@ -121,6 +83,11 @@ class BaseFamily:
 
     @property
     def spec(self) -> dict[str, Any]:  # pragma: no cover - every family overrides it
+        """JSON-able description from which :func:`calib.problems.resolve_family` rebuilds the family."""
+        raise NotImplementedError
+
+    def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation | float:  # pragma: no cover
+        """f(x; theta) for one x (a float or an Evaluation); ``seed`` drives the experiment's noise."""
         raise NotImplementedError
 
     def sample_theta(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
@@ -185,6 +152,10 @@ class DeclaredFamily(BaseFamily):
     def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
         return self.obj.experiment(x, theta, seed)
 
+
+Family = BaseFamily
+"""What every family is: a :class:`BaseFamily` (a user factory's object is wrapped in a
+:class:`DeclaredFamily` by :func:`calib.problems.resolve_family`)."""
 
 Objective = Callable[[np.ndarray], float]
 """A plain objective x -> value, as optimisers see it."""

@@ -318,6 +318,10 @@ def validation_section(run: Run, ctx: Context, sid: str) -> Section:
     bounds = run.json("bounds.json")
     n_plants = len(plants) if plants is not None else s.get("plants")
     sec.intro.append(f"{n_plants} validation plants; alpha = {alpha}, delta = {delta}; reference optimiser: {reference}.")
+    covers = run.manifest.section("covers")
+    if covers:
+        sec.intro.append("The bounds cover Meta-GLIS with " + ", ".join(f"{k} = {v}" for k, v in covers.items())
+                         + "; calib calibrate says whether a calibration ran these settings.")
     if not isinstance(bounds, dict):
         sec.notes.append("bounds.json is missing: the validation has not been summarised yet (it may still be running), "
                          "so there is no guarantee and no performance-gap figure.")

@@ -60,7 +60,7 @@ def test_validate_and_report_run_on_a_toml_family(dcmotor):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     html = (dcmotor / "report.html").read_text()
-    assert "omega" in html and "Training optima in the latent space" in html
+    assert "omega" in html and "Training optima in the latent space" in html and "The bounds cover Meta-GLIS" in html
     assert "could not be drawn" not in html
 
 
