@@ -7,25 +7,25 @@ from typing import Annotated, Optional
 
 import typer
 
-from calib.validate import ValidationSettings
 from calib_cli.common import progress_bar, user_errors
 
-DEFAULTS = ValidationSettings()
-"""The library's defaults are the command's."""
+# The library's defaults (calib.validate.ValidationSettings), written out so that `calib --help`
+# does not import the pipeline; tests/cli/test_commands.py checks they are the same.
+PLANTS, SEED, ALPHA, DELTA, REFERENCE, REFERENCE_BUDGET, METHODS = 200, 1000, 0.1, 0.05, "de", 4000, ("meta-glis", "glis")
 
 
 @user_errors
 def validate(
     model_dir: Annotated[Path, typer.Argument(help="Model directory written by `calib train`.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Validation run directory (re-run the same command to resume).")],
-    plants: Annotated[int, typer.Option("--plants", "-m", help="Number m of new validation plants drawn from p(theta) (the bound at alpha 0.1, delta 0.05 needs m >= 185).")] = DEFAULTS.plants,
-    seed: Annotated[int, typer.Option(help="Seed of the validation plants; must differ from the training sweep's seed.")] = DEFAULTS.seed,
-    alpha: Annotated[float, typer.Option(help="The guarantee holds with probability 1 - alpha per new plant.")] = DEFAULTS.alpha,
-    delta: Annotated[float, typer.Option(help="...and with confidence 1 - delta over the validation set.")] = DEFAULTS.delta,
+    plants: Annotated[int, typer.Option("--plants", "-m", help="Number m of new validation plants drawn from p(theta) (the bound at alpha 0.1, delta 0.05 needs m >= 185).")] = PLANTS,
+    seed: Annotated[int, typer.Option(help="Seed of the validation plants; must differ from the training sweep's seed.")] = SEED,
+    alpha: Annotated[float, typer.Option(help="The guarantee holds with probability 1 - alpha per new plant.")] = ALPHA,
+    delta: Annotated[float, typer.Option(help="...and with confidence 1 - delta over the validation set.")] = DELTA,
     budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for Meta-GLIS and the meta-learning baselines (default: the model's Meta-GLIS budget).")] = None,
     glis_budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for GLIS in the full space x (default: --budget).")] = None,
-    reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = DEFAULTS.reference,
-    reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = DEFAULTS.reference_budget,
+    reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = REFERENCE,
+    reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = REFERENCE_BUDGET,
     method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis, meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
     extra_model: Annotated[Optional[list[str]], typer.Option("--extra-model", help="Another model directory searched in its latent space, [how=]DIR (how: meta-glis, floor, nelder-mead, de, cmaes, random; repeatable). Named by its directory.")] = None,
     dataset: Annotated[Optional[Path], typer.Option(help="Training dataset (for stored-optima baselines); defaults to the model's.")] = None,
@@ -41,11 +41,11 @@ def validate(
 ) -> None:
     """Validate a latent space on m new plants: Psi, its empirical CDF and the bound of Theorem 1."""
     from calib.manifest import read_manifest
-    from calib.validate import validate as run_validation
+    from calib.validate import ValidationSettings, validate as run_validation
 
     settings = ValidationSettings(
         plants=plants, seed=seed, alpha=alpha, delta=delta, budget=budget, glis_budget=glis_budget,
-        reference=reference, reference_budget=reference_budget, methods=tuple(method or DEFAULTS.methods),
+        reference=reference, reference_budget=reference_budget, methods=tuple(method or METHODS),
         n_initial=n_initial, initial=initial, transform=transform, delta_glis=glis_delta, rbf_epsilon=rbf_epsilon,
         extra_models=tuple(extra_model or ()), require_bound=not no_bound,
     )

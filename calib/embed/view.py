@@ -33,9 +33,8 @@ def latent_view(emb: Embedding, frame: pd.DataFrame, seed: int = 0) -> dict[str,
         X, f = X[keep], f[keep]
     view = {"X": X, "f": f, "Z": emb.encode(X), "Xd": emb.decode(qmc.Sobol(emb.latent_dim, seed=seed).random(SOBOL_POINTS)),
             "rmse_normalised": np.asarray(embedding_summary(emb, X)["rmse_normalised"], float)}
-    matrix = getattr(emb, "normalised_decoder_matrix", None)
-    if emb.kind in ("linear", "linear-sigmoid") and matrix is not None:
-        view["A"] = np.asarray(matrix(), float)
+    if emb.kind in ("linear", "linear-sigmoid"):  # an Autoencoder with a linear decoder
+        view["A"] = np.asarray(emb.normalised_decoder_matrix(), float)  # type: ignore[attr-defined]
     return view
 
 

@@ -49,3 +49,17 @@ def test_user_error_is_one_line_without_traceback(tmp_path):
     assert result.exit_code == 2
     lines = [l for l in result.output.splitlines() if l.strip()]
     assert len(lines) == 1 and "manifest.json is missing" in lines[0] and "Traceback" not in result.output
+
+
+def test_command_defaults_are_the_librarys():
+    from calib.validate import ValidationSettings
+
+    import calib_cli.validate as cli
+
+    lib = ValidationSettings()
+    assert (cli.PLANTS, cli.SEED, cli.ALPHA, cli.DELTA, cli.REFERENCE, cli.REFERENCE_BUDGET, cli.METHODS) == (
+        lib.plants, lib.seed, lib.alpha, lib.delta, lib.reference, lib.reference_budget, lib.methods)
+    params = {p.name: p.default for p in typer.main.get_command(app).commands["validate"].params}
+    assert params["plants"] == lib.plants and params["budget"] is None  # None: the model's Meta-GLIS settings
+    params = {p.name: p.default for p in typer.main.get_command(app).commands["calibrate"].params}
+    assert all(params[k] is None for k in ("budget", "delta", "rbf_epsilon", "initial", "n_initial", "transform"))

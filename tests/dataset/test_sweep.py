@@ -201,3 +201,17 @@ def test_a_second_sweep_into_a_busy_run_directory_is_refused(tmp_path):
         holder.unlock()
     # Released (as a killed process's lock is), the same command resumes.
     assert run_sweep(PROBLEM, out, n=1, seed=0, settings=SweepSettings(keep=5, budget=100), workers=1).resumed == 1
+
+
+def test_a_sweep_starting_beside_another_is_refused_for_that_reason(tmp_path):
+    """The second of two sweeps started together sees a half-written directory: the refusal must
+    name the other sweep, not the half-written state."""
+    from calib.errors import DataError
+    from calib.manifest import DirLock
+
+    out = tmp_path / "run"
+    with DirLock(out, "sweep"):
+        (out / "plan.parquet").write_bytes(b"half-written")  # the first sweep has not written its manifest yet
+        with pytest.raises(DataError, match=r"another sweep \(process \d+\) is writing"):
+            run_sweep({"name": "rosenbrock", "options": {"n": 2}}, out, n=2,
+                      settings=SweepSettings(optimizer="random", budget=5, keep=2), workers=1)
