@@ -86,6 +86,7 @@ def run_plant(task: PlantTask) -> PlantResult:
     space = family.x_space
     optimizer = make_optimizer(task.optimizer, space.lower, space.upper, opt_seed, **dict(task.optimizer_options))
     heartbeat = Heartbeat(task.progress_file)
+    heartbeat(0)  # the plant is in flight from now on (a killed session's journal names it)
     try:
         result = drive(optimizer, family, task.theta, task.budget, seed=eval_seed, progress=heartbeat)
         status, reason = "ok", ""

@@ -112,7 +112,7 @@ def test_kill_9_of_the_run_then_rerun_gives_the_uninterrupted_dataset(tmp_path):
     while time.monotonic() < deadline and proc.poll() is None:
         if journal.is_file():
             done_at_kill = journal.read_text().count('"event": "plant"')
-            if done_at_kill >= 3:
+            if done_at_kill >= 3 and list((out / ".progress").glob("plant-*")):  # and a plant in flight
                 break
         time.sleep(0.01)
     os.kill(proc.pid, signal.SIGKILL)  # the driver: its workers and fork server must follow
