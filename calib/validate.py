@@ -12,9 +12,8 @@ where it stopped when run again with the same settings.
 
 from __future__ import annotations
 
-import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -22,13 +21,16 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import pandas as pd
 
+from calib.calibrate import MetaGLIS, MetaGLISSettings, covered, latent_design, model_settings, record_validation
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
 from calib.dataset.executors import Crash, run_tasks
+from calib.dataset.plan import plant_seeds
 from calib.errors import BoundError, ConfigError, DataError
-from calib.history import drive
+from calib.history import drive, frame as history_frame
+from calib.dataset.store import RunStore
 from calib.manifest import read_manifest, write_json, write_manifest
 from calib.problems import cached_family
-from calib.problems.base import Family
+from calib.problems.base import BaseFamily, Family
 from calib.space import Space, fingerprint
 from calib.stored import StoredOptima, load_stored
 
@@ -39,39 +41,41 @@ LATENT_PREFIX = "meta-glis"
 class ValidationSettings:
     """What a validation run does. Frozen; serialised into the manifest."""
 
-    plants: int = 100
-    """m, the number of validation plants drawn from p(theta)."""
+    plants: int = 200
+    """m, the number of validation plants drawn from p(theta) (the bound at alpha 0.1 and delta 0.05
+    needs m >= 185)."""
     seed: int = 1000
     """Seed of the validation plants' theta draw; must differ from the training sweep's seed."""
     alpha: float = 0.1
     """1 - alpha is the probability level of the guarantee."""
     delta: float = 0.05
     """Confidence: the guarantee holds with probability at least 1 - delta over the validation set."""
-    budget: int = 100
-    """Experiments per plant for latent methods (Meta-GLIS) and the meta-learning baselines."""
-    glis_budget: int = 100
-    """Experiments per plant for GLIS in x."""
+    budget: int | None = None
+    """Experiments per plant for latent methods (Meta-GLIS) and the meta-learning baselines
+    (None: the model's Meta-GLIS budget)."""
+    glis_budget: int | None = None
+    """Experiments per plant for GLIS in x (None: ``budget``)."""
     reference: str = "de"
     """Name of the reference optimiser in x."""
     reference_budget: int = 4000
     """Experiments per plant for the reference optimiser (large: it stands in for the optimum)."""
     methods: tuple[str, ...] = ("meta-glis", "glis")
     """Methods besides the reference; see :data:`METHODS`."""
-    n_initial: int = 6
-    """Initial latent points of Meta-GLIS (the paper's 6)."""
-    initial: str = "data"
-    """Meta-GLIS's initial design: 'data', 'nearest' or 'lhs' (see MetaGLISSettings.initial);
-    the method 'meta-glis-lhs' is the paper's Meta-GLIS (Latin hypercube, untransformed f)."""
-    transform: str = "log"
-    """What every GLIS here (in x and in z) interpolates: 'log' or 'none' (see GLISSettings)."""
+    n_initial: int | None = None
+    """Initial latent points of Meta-GLIS (None: the model's)."""
+    initial: str | None = None
+    """Meta-GLIS's initial design: 'data', 'nearest' or 'lhs' (see MetaGLISSettings.initial; None:
+    the model's); the method 'meta-glis-lhs' is the paper's Meta-GLIS (Latin hypercube, untransformed f)."""
+    transform: str | None = None
+    """What every GLIS here (in x and in z) interpolates: 'log' or 'none' (None: the model's)."""
     glis_n_initial: int | None = None
     """Initial design of GLIS in x, warm start included (None: GLIS's default 2 n)."""
-    delta_glis: float = 0.1
-    """GLIS exploration weight delta, for GLIS in x and in z (0.1 Rosenbrock, 0.5 MPC)."""
-    rbf_epsilon: float = 1.0
-    """GLIS RBF shape parameter (1.0 Rosenbrock, 0.5 MPC)."""
+    delta_glis: float | None = None
+    """GLIS exploration weight delta, for GLIS in x and in z (None: the model's)."""
+    rbf_epsilon: float | None = None
+    """GLIS RBF shape parameter, in x and in z (None: the model's)."""
     extra_models: tuple[str, ...] = ()
-    """Further model directories searched by the same Meta-GLIS (method name meta-glis[kind])."""
+    """Further model directories searched in their latent spaces (``[how=]DIR``; method name ``how[DIR name]``)."""
     floor_budget: int = 20000
     """Experiments of differential evolution in a latent space for its floor (``floor=MODEL``)."""
     require_bound: bool = True
@@ -81,6 +85,8 @@ class ValidationSettings:
     beyond it (a generalisation check); 0 draws them from p(theta)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "methods", tuple(self.methods))
+        object.__setattr__(self, "extra_models", tuple(str(e) for e in self.extra_models))
         if self.plants < 1:
             raise ConfigError(f"plants must be >= 1, got {self.plants}")
         unknown = [m for m in self.methods if m not in METHODS]
@@ -88,15 +94,31 @@ class ValidationSettings:
             raise ConfigError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
         if self.reference in self.methods:
             raise ConfigError(f"{self.reference!r} is the reference already; do not list it among the methods")
-        from calib.calibrate import INITIAL_DESIGNS
-
-        if self.initial not in INITIAL_DESIGNS:
-            raise ConfigError(f"initial must be one of {list(INITIAL_DESIGNS)}, got {self.initial!r}")
-        if self.transform not in ("none", "log"):
-            raise ConfigError(f"transform must be 'none' or 'log', got {self.transform!r}")
+        extra_searches(self.extra_models)
         for name in ("budget", "glis_budget", "reference_budget"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.resolved:
+            self.calibration()  # checks initial, transform, n_initial against budget
+
+    @property
+    def resolved(self) -> bool:
+        """Whether every Meta-GLIS setting is given (else they come from the model)."""
+        return None not in (self.budget, self.n_initial, self.initial, self.transform, self.delta_glis, self.rbf_epsilon)
+
+    def with_calibration(self, model: MetaGLISSettings) -> "ValidationSettings":
+        """These settings with the ones left None taken from the model's Meta-GLIS settings."""
+        pick = lambda mine, theirs: theirs if mine is None else mine  # noqa: E731
+        budget = pick(self.budget, model.budget)
+        return replace(self, budget=budget, glis_budget=pick(self.glis_budget, budget),
+                       n_initial=pick(self.n_initial, model.n_initial), initial=pick(self.initial, model.initial),
+                       transform=pick(self.transform, model.transform), delta_glis=pick(self.delta_glis, model.delta),
+                       rbf_epsilon=pick(self.rbf_epsilon, model.rbf_epsilon))
+
+    def calibration(self, seed: int = 0) -> MetaGLISSettings:
+        """The Meta-GLIS settings this validation runs (the ones its bound covers)."""
+        return MetaGLISSettings(budget=self.budget, n_initial=min(self.n_initial, self.budget), initial=self.initial,
+                                transform=self.transform, delta=self.delta_glis, rbf_epsilon=self.rbf_epsilon, seed=seed)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -134,13 +156,9 @@ def _glis_x(ctx: Context, x0: np.ndarray | None = None):
 
 def _meta_glis(ctx: Context, embedding: Any, paper: bool = False):
     """Meta-GLIS with the validation's settings, or (``paper``) exactly as the paper has it."""
-    from calib.calibrate import MetaGLIS, MetaGLISSettings, latent_design
-
-    s = ctx.settings
-    settings = MetaGLISSettings(
-        budget=s.budget, n_initial=min(s.n_initial, s.budget), initial="lhs" if paper else s.initial,
-        transform="none" if paper else s.transform, delta=s.delta_glis, rbf_epsilon=s.rbf_epsilon, seed=ctx.seed,
-    )
+    settings = ctx.settings.calibration(ctx.seed)
+    if paper:
+        settings = replace(settings, initial="lhs", transform="none")
     z0 = latent_design(embedding, ctx.stored, settings.n_initial, settings.initial, ctx.seed, ctx.theta)
     return MetaGLIS(embedding, settings, z0=z0)
 
@@ -162,15 +180,8 @@ def _cmaes(ctx: Context):
     return make_optimizer("cmaes", sp.lower, sp.upper, seed=ctx.seed, x0=ctx.stored.mean())
 
 
-def _reference(ctx: Context):
-    from calib.optim import make_optimizer
-
-    sp = ctx.family.x_space
-    return make_optimizer(ctx.settings.reference, sp.lower, sp.upper, seed=ctx.seed)
-
-
 def _glis_warm(ctx: Context):
-    warm = getattr(ctx.family, "warm_start", None)
+    warm = ctx.family.warm_start
     if warm is None:
         raise ConfigError(f"problem {ctx.family.name!r} has no warm_start point for glis-warm")
     return _glis_x(ctx, x0=np.asarray(warm, dtype=float))
@@ -196,12 +207,7 @@ def _load_embedding(model_dir: str):
     return load_embedding(model_dir)
 
 
-def plant_seed(seed: int, plant: int) -> int:
-    """Experiment seed of one validation plant, independent of which worker runs it."""
-    return int(np.random.SeedSequence(seed, spawn_key=(plant,)).generate_state(1)[0])
-
-
-class LatentFamily:
+class LatentFamily(BaseFamily):
     """The family seen through a decoder: x_space is [0, 1]^n_z and f(z) = f(D(z); theta).
 
     Lets any optimiser of x (including vectorised differential evolution) search a latent space.
@@ -210,10 +216,14 @@ class LatentFamily:
     def __init__(self, family: Family, embedding: Any):
         self.family, self.embedding = family, embedding
         nz = int(embedding.latent_dim)
+        self.name = f"{family.name} in z"
         self.x_space = Space.box([f"z{i}" for i in range(nz)], np.zeros(nz), np.ones(nz))
-        self.failure_value = getattr(family, "failure_value", float("inf"))
-        if callable(getattr(family, "values", None)):
-            self.values = lambda Z, theta: family.values(embedding.decode(np.atleast_2d(Z)), theta)
+        self.theta_space = family.theta_space
+        self.failure_value = family.failure_value
+        self.vectorised = family.vectorised
+
+    def values(self, Z: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        return self.family.values(self.embedding.decode(np.atleast_2d(Z)), theta)
 
     def evaluate(self, z: np.ndarray, theta: np.ndarray, seed: int = 0):
         return self.family.evaluate(self.embedding.decode(np.asarray(z, dtype=float)[None, :])[0], theta, seed)
@@ -225,7 +235,7 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
     settings = ValidationSettings(**{**raw, "methods": tuple(raw["methods"]), "extra_models": tuple(raw["extra_models"])})
     family = cached_family(task["spec"])
     theta = np.asarray(task["theta"], dtype=float)
-    seed = plant_seed(settings.seed, task["plant"])
+    seed = plant_seeds(settings.seed, task["plant"])[0]
     if task.get("dataset_dir"):
         stored = load_stored(task["dataset_dir"], task["spec"])
     else:
@@ -233,9 +243,10 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
     ctx = Context(family, theta, settings, seed, _load_embedding(task["model_dir"]), stored)
     if settings.reference == "glis":
         # GLIS in x as the reference gets the same settings as the "glis" method would.
-        frames = [_run_ask_tell(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis")]
+        frames = [_run(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis")]
     else:
-        frames = [_run_driven(settings.reference, family, theta, settings.reference_budget, seed, settings.reference)]
+        frames = [_run(_optimizer(settings.reference, family.x_space, seed), family, theta, settings.reference_budget,
+                       seed, settings.reference)]
     for name in settings.methods:
         builder, which = METHODS[name]
         budget = 1 if which == "one" else getattr(settings, which)
@@ -243,33 +254,51 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
             raise DataError(f"method {name!r} needs the training dataset, which the model does not name")
         if name == "stored":
             budget = min(budget, len(stored))
-        frames.append(_run_ask_tell(builder(ctx), family, theta, budget, seed, name))
-    for entry in settings.extra_models:
-        how, _, path = entry.rpartition("=")
-        how = how or LATENT_PREFIX
+        frames.append(_run(builder(ctx), family, theta, budget, seed, name))
+    for how, path, label in extra_searches(settings.extra_models):
         emb = _load_embedding(path)
-        label = f"{how}[{emb.kind}]"
         if how == LATENT_PREFIX:
-            frames.append(_run_ask_tell(_meta_glis(ctx, emb), family, theta, settings.budget, seed, label))
-        elif how in ("floor", "nelder-mead", "de", "cmaes", "random"):
-            budget = settings.floor_budget if how == "floor" else settings.budget
-            frame = _run_driven("de" if how == "floor" else how, LatentFamily(family, emb), theta, budget, seed, label)
-            Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
-            X = emb.decode(Z)
-            frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
-            for j, z in enumerate(Z.T):
-                frame[f"z.{j}"] = z
-            for j, n in enumerate(family.x_space.names):
-                frame[f"x.{n}"] = X[:, j]
-            frames.append(frame)
-        else:
-            raise ConfigError(f"unknown latent search {how!r} in extra model {entry!r}")
+            frames.append(_run(_meta_glis(ctx, emb), family, theta, settings.budget, seed, label))
+            continue
+        budget = settings.floor_budget if how == "floor" else settings.budget
+        latent = LatentFamily(family, emb)
+        frame = _run(_optimizer("de" if how == "floor" else how, latent.x_space, seed), latent, theta, budget, seed,
+                     label)
+        Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
+        X = emb.decode(Z)
+        frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
+        for j, z in enumerate(Z.T):
+            frame[f"z.{j}"] = z
+        for j, n in enumerate(family.x_space.names):
+            frame[f"x.{n}"] = X[:, j]
+        frames.append(frame)
     for frame in frames:
         frame.insert(0, "plant", int(task["plant"]))
     history = pd.concat(frames, ignore_index=True)
-    if callable(getattr(family, "experiment", None)):
+    if family.closed_loop:
         history.attrs["trajectories"] = best_trajectories(family, theta, seed, history, int(task["plant"]))
     return history
+
+
+LATENT_SEARCHES = ("meta-glis", "floor", "nelder-mead", "de", "cmaes", "random")
+"""How an extra model's latent space is searched (``how=MODEL_DIR``; ``floor``: DE with a large budget)."""
+
+
+def extra_searches(entries: tuple[str, ...]) -> list[tuple[str, str, str]]:
+    """(how, model directory, method label) of each extra model entry ``[how=]DIR``. A label names
+    the model by its directory, so two models of one kind never share a label (nor a history)."""
+    out = []
+    for entry in entries:
+        how, _, path = entry.rpartition("=")
+        how = how or LATENT_PREFIX
+        if how not in LATENT_SEARCHES:
+            raise ConfigError(f"unknown latent search {how!r} in extra model {entry!r}; use one of {LATENT_SEARCHES}")
+        out.append((how, path, f"{how}[{Path(path).name}]"))
+    labels = [label for _, _, label in out]
+    dupes = sorted({label for label in labels if labels.count(label) > 1})
+    if dupes:
+        raise ConfigError(f"extra models {dupes} would share a label: give the model directories distinct names")
+    return out
 
 
 TRAJECTORY_POINTS = 800
@@ -277,17 +306,28 @@ TRAJECTORY_POINTS = 800
 
 
 def best_trajectories(family: Any, theta: np.ndarray, seed: int, history: pd.DataFrame, plant: int) -> pd.DataFrame:
-    """Re-run each method's best x on the plant (same experiment seed) and keep the trajectories."""
+    """Re-run each method's best x on the plant (same experiment seed) and keep the trajectories.
+
+    The re-runs go through the driver's classification too: one that fails leaves its method
+    without a trajectory (the experiment itself is already in the history), a configuration
+    error stops the validation."""
+    from calib.optim.base import experiment
+
     names = [f"x.{n}" for n in family.x_space.names]
     frames = []
     for method, h in history.groupby("method", sort=True):
         ok = h[h["ok"]]
         best = (ok if len(ok) else h).sort_values("f", kind="stable").iloc[0]
-        res = family.experiment(best[names].to_numpy(float), theta, seed)
-        cols = res.columns()
+        runs: list[Any] = []
+        experiment(lambda: runs.append(family.experiment(best[names].to_numpy(float), theta, seed)) or 0.0)
+        if not runs:
+            continue
+        res = runs[0]
+        cols = res.columns(family.output_names, family.input_names)
         n = len(cols["t"])
         keep = np.unique(np.linspace(0, n - 1, min(n, TRAJECTORY_POINTS)).round().astype(int)) if n else np.arange(0)
-        frame = pd.DataFrame({k: np.asarray(cols[k])[keep] for k in ("t", "p", "p_ref", "psi", "u") if k in cols})
+        signals = ["t", *family.output_names, *(f"{y}_ref" for y in family.output_names), *family.input_names]
+        frame = pd.DataFrame({k: np.asarray(cols[k])[keep] for k in signals})
         frame.insert(0, "method", method)
         frame.insert(0, "plant", plant)
         frame["ok"] = not res.cost.get("stop_reason")
@@ -296,31 +336,18 @@ def best_trajectories(family: Any, theta: np.ndarray, seed: int, history: pd.Dat
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def _run_ask_tell(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, name: str) -> pd.DataFrame:
+def _optimizer(name: str, space: Space, seed: int):
+    from calib.optim import make_optimizer
+
+    return make_optimizer(name, space.lower, space.upper, seed=seed)
+
+
+def _run(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, label: str) -> pd.DataFrame:
+    """One method on one plant through the evaluation driver, as history rows."""
     t0 = time.perf_counter()
-    frame = drive(opt, family, theta, budget, seed=seed, method=name, latent=opt if hasattr(opt, "last_z") else None)
+    frame = history_frame(drive(opt, family, theta, budget, seed=seed), family.x_space.names, label)
     frame["method_seconds"] = time.perf_counter() - t0
-    return frame
-
-
-def _run_driven(name: str, family: Any, theta: np.ndarray, budget: int, seed: int, label: str) -> pd.DataFrame:
-    """Run any optimiser of the sweep machinery (vectorised where the family allows) and record it."""
-    from calib.dataset.task import EvaluationLog, optimise
-
-    t0 = time.perf_counter()
-    log = EvaluationLog(family, theta, budget, seed)
-    optimise(name, log, family.x_space.lower, family.x_space.upper, seed, {})
-    n = log.n
-    frame = pd.DataFrame(log.X[:n], columns=[f"x.{v}" for v in family.x_space.names])
-    frame.insert(0, "method", label)
-    frame.insert(0, "eval", np.arange(n))
-    frame["f"] = log.f[:n]
-    frame["ok"] = log.ok[:n]
-    frame["reason"] = [log.reasons.get(i, "") for i in range(n)]
-    frame["best_so_far"] = np.minimum.accumulate(np.where(log.ok[:n], log.f[:n], np.inf))
-    frame["seconds"] = np.nan
-    frame["method_seconds"] = time.perf_counter() - t0
-    if n > KEEP_ALL_ROWS:
+    if len(frame) > KEEP_ALL_ROWS:
         # A reference run of 200,000 experiments would store 30 MB per plant: keep the experiments
         # that improved the best value, the failures and the last one.
         improved = np.r_[True, np.diff(frame["best_so_far"].to_numpy()) < 0]
@@ -335,10 +362,6 @@ KEEP_ALL_ROWS = 5000
 
 
 # --- the whole validation ---------------------------------------------------------------------
-def _theta_names(family: Family) -> list[str]:
-    return family.theta_space.names
-
-
 def validate(
     model_dir: str | Path,
     out_dir: str | Path,
@@ -359,41 +382,61 @@ def validate(
     A plant whose worker process dies on every attempt is reported after the others are saved
     (DataError); rerunning the same command retries it.
     """
-    model_dir = Path(model_dir)
     if settings.require_bound and order_statistic_index(settings.plants, settings.alpha, settings.delta) > settings.plants:
         need = minimum_validation_size(settings.alpha, settings.delta)
         raise BoundError(
             f"m = {settings.plants} validation plants cannot give the bound at alpha = {settings.alpha}, "
             f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha)"
         )
+    store = RunStore(out_dir, "validation")
+    store.lock()
+    try:
+        return _validate(store, model_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress,
+                         thetas)
+    finally:
+        store.unlock()
+
+
+def _validate(store, model_dir, settings, problem, dataset_dir, workers, scheduler, dask_workers, progress, thetas):
+    model_dir = Path(model_dir)
     model_manifest = read_manifest(model_dir, "model")
-    spec = dict(problem or model_manifest.get("problem", {}).get("spec") or {})
+    # The bound is about the settings calibrate runs: by default the ones stored with the model.
+    settings = settings.with_calibration(model_settings(model_dir))
+    spec = dict(problem or model_manifest.spec)
     if not spec:
         raise DataError(f"{model_dir} does not record its problem; pass --problem")
     family = cached_family(spec)
     if dataset_dir is None:
-        dataset_dir = model_manifest.get("inputs", {}).get("dataset_dir") or model_manifest.get("inputs", {}).get("dataset")
+        dataset_dir = model_manifest.dataset_dir
     if dataset_dir is not None and not Path(dataset_dir).is_dir():
         dataset_dir = None
     if dataset_dir is not None:
         ds_manifest = read_manifest(dataset_dir, "dataset")
-        seeds = ds_manifest.get("seeds", {})
+        seeds = ds_manifest.seeds
         train_seed = seeds.get("sweep", seeds.get("seed"))
         if train_seed is not None and int(train_seed) == settings.seed and thetas is None:
             raise ConfigError(
                 f"validation seed {settings.seed} equals the training sweep's seed: the validation plants "
                 "would be the training plants; choose another --seed"
             )
+    # Methods the family or the model cannot serve are refused before any experiment runs.
+    if "glis-warm" in settings.methods and family.warm_start is None:
+        raise ConfigError(f"problem {family.name!r} has no warm_start point for glis-warm")
+    needs_data = sorted({"stored", "nearest", "cmaes"} & set(settings.methods))
+    if settings.initial != "lhs" and dataset_dir is None:
+        needs_data.append(f"Meta-GLIS with initial design {settings.initial!r}")
+    if needs_data and dataset_dir is None:
+        raise DataError(f"method(s) {needs_data} need the training dataset, which the model does not name; pass it")
     if thetas is None and settings.outside > 0:
         thetas = sample_outside(family.theta_space, settings.plants, settings.seed, settings.outside)
     elif thetas is None:
         thetas = family.sample_theta(settings.plants, settings.seed)
-    thetas = family.theta_space.check(np.atleast_2d(thetas), "theta")
+    thetas = family.theta_space.check(np.atleast_2d(thetas), "theta", outside="allow")
     if len(thetas) != settings.plants:
         raise ConfigError(f"{len(thetas)} theta rows given for {settings.plants} plants")
 
-    out = Path(out_dir)
-    parts = out / "parts"
+    out = store.run_dir
+    parts = store.parts
     key = fingerprint({"settings": settings.to_dict(), "spec": spec, "model": str(model_dir.resolve()), "thetas": thetas.tolist()})
     model_sha = _model_sha256(model_dir)
     manifest_path = out / "manifest.json"
@@ -409,17 +452,16 @@ def validate(
                 f"{out} holds a validation of another fit of the model in {model_dir} (the model was refitted "
                 f"since, its files changed): use a new --out directory, or remove {out} to validate the new fit"
             )
-    parts.mkdir(parents=True, exist_ok=True)
-    _check_writable(parts)
+    store.ensure_writable()
     write_manifest(
         out,
         "validation",
         settings=settings.to_dict(),
         seeds={"plants": settings.seed},
-        problem=family.describe() if hasattr(family, "describe") else {"spec": spec},
+        problem=family.describe(),
         inputs={"model_dir": str(model_dir), "dataset_dir": None if dataset_dir is None else str(dataset_dir),
                 "model_sha256": model_sha},
-        extra={"fingerprint": key, "reference": settings.reference},
+        extra={"fingerprint": key, "reference": settings.reference, "covers": covered(settings.calibration())},
     )
     plants = pd.DataFrame({"plant": np.arange(settings.plants)})
     for j, name in enumerate(family.theta_space.names):
@@ -438,13 +480,18 @@ def validate(
     crashed: dict[int, str] = {}
     for task, frame in run_tasks(tasks, run_plant, _plant_number, workers=workers, scheduler=scheduler,
                                  dask_workers=dask_workers):
+        plant = int(task["plant"])
         if isinstance(frame, Crash):
-            crashed[task["plant"]] = frame.reason
+            crashed[plant] = frame.reason
+            store.append({"event": "crashed", "instance": plant, "reason": frame.reason})
             continue
         traj = frame.attrs.pop("trajectories", None)
         if traj is not None and len(traj):
-            _write_part(parts / f"traj-{task['plant']:05d}.parquet", traj)
-        _write_part(parts / f"plant-{task['plant']:05d}.parquet", frame)
+            store.write_part(plant, traj, f"traj-{plant:05d}.parquet")
+        # The part is the record of a finished plant (validations of calib 0.1 have no journal).
+        store.write_part(plant, frame, f"plant-{plant:05d}.parquet")
+        store.append({"event": "plant", "instance": plant, "rows": int(len(frame)),
+                      "failed_evaluations": int((~frame["ok"].astype(bool)).sum())})
         done += 1
         if progress:
             progress(done, settings.plants)
@@ -469,30 +516,18 @@ def sample_outside(space: Space, n: int, seed: int, fraction: float) -> np.ndarr
 
 
 def _model_sha256(model_dir: Path) -> str:
-    """Checksum of a model's fitted content (model.json and weights, not its manifest)."""
+    """Checksum of a model's fitted content (model.json, weights, its Meta-GLIS settings; not its
+    manifest nor the list of its validations)."""
     import hashlib
+
+    from calib.calibrate import VALIDATIONS
 
     h = hashlib.sha256()
     for path in sorted(model_dir.iterdir()):
-        if path.is_file() and path.name != "manifest.json" and not path.name.startswith("."):
+        if path.is_file() and path.name not in ("manifest.json", VALIDATIONS) and not path.name.startswith("."):
             h.update(path.name.encode())
             h.update(path.read_bytes())
     return h.hexdigest()
-
-
-def _check_writable(path: Path) -> None:
-    probe = path / ".write-test"
-    try:
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        raise DataError(f"cannot write to {path}: {exc.strerror}") from None
-
-
-def _write_part(path: Path, frame: pd.DataFrame) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
 
 
 def _plant_number(task: Mapping[str, Any]) -> int:
@@ -510,7 +545,7 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
     """Write history.parquet, final.parquet and bounds.json from the finished parts."""
     out = Path(run_dir)
     manifest = read_manifest(out, "validation")
-    s = manifest["settings"]
+    s = manifest.settings
     history = load_history(out)
     history.to_parquet(out / "history.parquet", index=False)
     traj_parts = sorted((out / "parts").glob("traj-*.parquet"))
@@ -540,4 +575,11 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
                 entry["error"] = str(exc)
             bounds[f"{lm} vs {om}"] = entry
     write_json(out / "bounds.json", bounds)
+    model_dir = manifest.model_dir
+    if model_dir and Path(model_dir).is_dir() and manifest.get("covers") is not None:
+        record_validation(model_dir, {
+            "validation": str(out.resolve()), "covers": manifest["covers"], "m": int(len(wide)),
+            "alpha": s["alpha"], "delta": s["delta"], "model_sha256": manifest.inputs.get("model_sha256"),
+            "bounds": {name: (e["bound"] or {}).get("bound") for name, e in bounds.items()},
+        })
     return bounds

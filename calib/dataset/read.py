@@ -10,10 +10,7 @@ import numpy as np
 
 from calib.dataset.store import RunStore, part_name, transfer_name
 from calib.errors import DataError
-from calib.manifest import read_manifest
-
-BASE_COLUMNS = ("instance", "f", "rank", "ok", "reason")
-
+from calib.manifest import Manifest, read_manifest
 
 def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include_transfer: bool = True):
     """The dataset of a sweep as one DataFrame, one row per stored point.
@@ -35,12 +32,12 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include
     store = RunStore(run_dir)
     finished = store.finished()
     if require_complete:
-        total = int(manifest.get("plan", {}).get("n", len(finished)))
+        total = int(manifest.section("plan").get("n", len(finished)))
         if len(finished) < total:
             raise DataError(f"{run_dir} holds {len(finished)} of {total} plants; run the sweep command again to finish it")
     names = _names(manifest)
     transferred = store.finished_transfers() if include_transfer else {}
-    keep = int(manifest.get("settings", {}).get("keep", 0)) or None
+    keep = int(manifest.settings.get("keep", 0)) or None
     frames = []
     for instance in sorted(finished):
         frame = _read_part(store.parts / part_name(instance), instance)
@@ -77,12 +74,8 @@ def _rank_with_transfer(own, transfer, keep: int | None):
     return ranked
 
 
-def _names(manifest: dict[str, Any]) -> dict[str, list[str]]:
-    problem = manifest.get("problem", {})
-    return {
-        "theta": [v["name"] for v in problem.get("theta_space", [])],
-        "x": [v["name"] for v in problem.get("x_space", [])],
-    }
+def _names(manifest: Manifest) -> dict[str, list[str]]:
+    return {which: [v["name"] for v in manifest.problem.get(f"{which}_space", [])] for which in ("theta", "x")}
 
 
 def dataset_info(run_dir: str | Path) -> dict[str, Any]:
@@ -110,9 +103,9 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
     transfers = store.finished_transfers()
     return {
         "run_dir": str(run_dir),
-        "problem": manifest.get("problem", {}).get("name", "?"),
-        "settings": manifest.get("settings", {}),
-        "plan": manifest.get("plan", {}),
+        "problem": manifest.problem.get("name", "?"),
+        "settings": manifest.settings,
+        "plan": manifest.section("plan"),
         "plants": len(planned),
         "done": len(finished),
         "pending": len(pending),
@@ -130,8 +123,11 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         ),
         "plant_seconds": float(sum(e.get("seconds", 0.0) for e in finished.values())),
         "plant_cpu_seconds": float(sum(e.get("cpu_seconds", 0.0) for e in finished.values())),
-        "wall_seconds": float(sum(e.get("seconds", 0.0) for e in sessions)),
+        # Sessions of calib 0.1 journaled their seconds on the session line, at its end.
+        "wall_seconds": float(sum(e.get("seconds", 0.0) for e in entries if e.get("event") in ("session", "session_end"))),
         "sessions": len(sessions),
+        "worker_deaths": sum(1 for e in entries if e.get("event") == "worker_died"),
+        "interrupted_plants": sum(1 for e in entries if e.get("event") == "interrupted"),
         "transfer": manifest.get("transfer"),
         "transfer_plants": len(transfers),
         "transfer_experiments": int(sum(e.get("evaluations", 0) for e in transfers.values())),

@@ -15,7 +15,8 @@ from typing import Any, Callable, Mapping
 from calib.dataset.executors import Crash, make_executor
 from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan
 from calib.dataset.store import RunStore
-from calib.dataset.task import OPTIMIZERS, PlantResult, PlantTask, failed_plant_rows
+from calib.dataset.task import PlantResult, PlantTask, failed_plant_rows
+from calib.optim.registry import OPTIMIZERS
 from calib.errors import ConfigError
 
 
@@ -42,8 +43,9 @@ class SweepSettings:
     """Extra settings for the optimiser (e.g. DE ``popsize``)."""
 
     def __post_init__(self) -> None:
-        if self.optimizer is not None and self.optimizer not in OPTIMIZERS:
-            raise ConfigError(f"unknown optimizer {self.optimizer!r}; use one of {', '.join(OPTIMIZERS)}")
+        if self.optimizer is not None and (self.optimizer not in OPTIMIZERS or self.optimizer == "stored"):
+            raise ConfigError(f"unknown optimizer {self.optimizer!r}; use one of "
+                              f"{', '.join(o for o in OPTIMIZERS if o != 'stored')}")
         if self.keep < 1:
             raise ConfigError(f"keep must be >= 1, got {self.keep}")
         if self.budget is not None and self.budget < 1:
@@ -59,7 +61,7 @@ class SweepSettings:
         """The same settings with the defaults that depend on the family filled in."""
         optimizer = self.optimizer
         if optimizer is None:
-            optimizer = "de" if callable(getattr(family, "values", None)) else "glis"
+            optimizer = "de" if family.vectorised else "glis"
         budget = self.budget
         if budget is None:
             budget = 10 * family.x_space.dim * self.keep if optimizer == "de" else self.keep
@@ -71,7 +73,7 @@ class SweepSettings:
         """Every setting of the (resolved) optimiser, defaults included, as the manifest records
         them: a resumed sweep is compared on these, so a default changed by a newer calib is
         refused by name instead of silently mixing two optimisers in one dataset."""
-        from calib.optim.base import settings_dict, settings_from_mapping
+        from calib.settings import settings_dict, settings_from_mapping
         from calib.optim.registry import settings_class
 
         name = str(self.optimizer)
@@ -120,25 +122,16 @@ class SweepSummary:
     failed_plants: dict[int, str]
     failed_evaluations: int = 0
     """Failed experiments (stored as rows with their reason) of the plants run in this session."""
+    worker_deaths: int = 0
+    """Worker processes that died in this session (their plants were rerun or recorded as failed)."""
 
     @property
     def rate(self) -> float:
         return self.evaluations / self.seconds if self.seconds > 0 else 0.0
 
-
-def _family_description(family: Any) -> dict[str, Any]:
-    if hasattr(family, "describe"):
-        out = dict(family.describe())
-    else:
-        out = {"name": getattr(family, "name", "?"), "spec": family.spec,
-               "theta_space": family.theta_space.to_dicts(), "x_space": family.x_space.to_dicts()}
-    fmu = getattr(family, "fmu_path", None)
-    if fmu is not None and Path(fmu).is_file() and "fmu_sha256" not in out:
-        # A rebuilt FMU is a different problem: resuming must not mix its results with the old.
-        import hashlib
-
-        out["fmu_sha256"] = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
-    return out
+    @property
+    def path(self) -> Path:
+        return self.run_dir
 
 
 def run_sweep(
@@ -171,24 +164,24 @@ def run_sweep(
     calling this must guard its top level with ``if __name__ == "__main__":``, as any
     multiprocessing or Dask program must.
     """
-    from calib.problems import resolve_family
+    from calib.problems import BaseFamily, DeclaredFamily, resolve_family
 
     if plan not in PLAN_KINDS:
         raise ConfigError(f"unknown plan {plan!r}; use one of {', '.join(PLAN_KINDS)}")
-    if hasattr(problem, "x_space") and hasattr(problem, "spec"):
+    if isinstance(problem, (str, Path, Mapping)):
+        family = resolve_family(str(problem) if isinstance(problem, Path) else problem, problem_options)
+    else:
         # A family object: workers rebuild it from its spec, so that spec must resolve there.
         if problem_options:
             raise ConfigError("problem options go with a problem name or spec, not with a family object")
-        family = problem
-    else:
-        family = resolve_family(problem, problem_options)
+        family = problem if isinstance(problem, BaseFamily) else DeclaredFamily(problem)
     settings = settings.resolved(family)
     executor = make_executor(workers=workers, scheduler=scheduler, dask_workers=dask_workers, retries=settings.retries)
     sweep_plan: SweepPlan = make_plan(family, plan, n, seed, table=plan_file, levels=levels)
     store = RunStore(out)
     try:
         resumed = store.open(
-            problem=_family_description(family),
+            problem=family.describe(),
             settings={**asdict(settings), "optimizer_settings": settings.optimizer_settings()},
             plan=sweep_plan,
             seeds={"sweep": int(seed), "plants": "numpy SeedSequence(sweep, spawn_key=(instance,)), 2 words: optimiser, evaluations"},
@@ -199,6 +192,8 @@ def run_sweep(
         if retry_failed:
             finished = {i: e for i, e in finished.items() if e.get("status") == "ok"}
         spec = dict(family.spec)
+        interrupted = sorted(int(p.name.split("-")[1]) for p in (store.run_dir / ".progress").glob("plant-*")
+                             if p.suffix != ".tmp" and p.name.split("-")[1].isdigit()) if (store.run_dir / ".progress").is_dir() else []
         live = store.progress_dir()
         tasks = [
             PlantTask(int(i), tuple(float(v) for v in theta), spec, settings.optimizer, int(settings.budget),
@@ -225,9 +220,20 @@ def run_sweep(
         failed_evaluations = 0
         if progress:
             progress(state)
-        session = {"event": "session", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "executor": executor.describe(),
-                   "pending": len(tasks), "resumed": bool(resumed)}
-        runner = executor.run(tasks)
+        # A session is journaled when it starts, so one killed with the run still counts; plants a
+        # killed session left in flight are journaled as interrupted.
+        store.append({"event": "session", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                      "executor": executor.describe(), "pending": len(tasks), "resumed": bool(resumed)})
+        for instance in interrupted:
+            store.append({"event": "interrupted", "instance": instance})
+        deaths: list[dict[str, Any]] = []
+
+        def died(in_flight: list[PlantTask], reason: str) -> None:
+            entry = {"event": "worker_died", "instances": sorted(t.instance for t in in_flight), "reason": reason}
+            deaths.append(entry)
+            store.append(entry)
+
+        runner = executor.run(tasks, on_death=died)
         try:
             for item in runner:
                 state.elapsed = time.perf_counter() - started
@@ -254,15 +260,10 @@ def run_sweep(
                     progress(state)
         finally:
             runner.close()  # stops the workers now if we leave early (error, Ctrl-C), not at garbage collection
-            session["seconds"] = round(time.perf_counter() - started, 3)
-            session["plants"] = state.done - state.resumed
-            session["evaluations"] = state.evaluations
-            try:
-                store.append(session)
-            except OSError:
-                pass  # the session line is bookkeeping only; the plants are already journaled
+            store.append({"event": "session_end", "seconds": round(time.perf_counter() - started, 3),
+                          "plants": state.done - state.resumed, "evaluations": state.evaluations})
         return SweepSummary(Path(out), sweep_plan.n, state.done, state.failed, state.resumed, state.evaluations,
-                            time.perf_counter() - started, failed_plants, failed_evaluations)
+                            time.perf_counter() - started, failed_plants, failed_evaluations, len(deaths))
     finally:
         store.unlock()  # the run directory is free for the next session
 

@@ -26,6 +26,8 @@ def rosenbrock_values(X: np.ndarray, theta: np.ndarray) -> np.ndarray:
 class RosenbrockFamily(BaseFamily):
     """Parametrised n-dimensional Rosenbrock functions (n = 20 in the paper)."""
 
+    vectorised = True
+
     def __init__(self, n: int = 20):
         n = int(n)
         if n < 2:
@@ -47,10 +49,6 @@ class RosenbrockFamily(BaseFamily):
     def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation:
         x = self.x_space.check(x)
         return self.guard(rosenbrock_values(x[None, :], theta)[0])
-
-    def evaluate_batch(self, X: np.ndarray, theta: np.ndarray, seed: int = 0) -> list[Evaluation]:
-        X = self.x_space.check(np.atleast_2d(X))
-        return [self.guard(v) for v in rosenbrock_values(X, theta)]
 
     def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Raw vectorised values, for optimisers that evaluate whole populations."""
