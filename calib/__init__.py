@@ -38,6 +38,7 @@ def __getattr__(name: str):
 
 __all__ = [
     "BoundError",
+    "Calibration",
     "CalibError",
     "ConfigError",
     "DataError",
@@ -47,3 +48,12 @@ __all__ = [
     "__version__",
     *PIPELINE,
 ]
+
+
+def __getattr__(name: str):
+    # Imported on first use: ``import calib`` stays as light as its error classes.
+    if name == "Calibration":
+        from calib.session import Calibration
+
+        return Calibration
+    raise AttributeError(f"module 'calib' has no attribute {name!r}")

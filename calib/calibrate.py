@@ -218,6 +218,12 @@ class MetaGLIS(AskTellOptimizer):
         super().set_failure_value(value)
         self._glis.set_failure_value(value)
 
+    @property
+    def pending_z(self) -> np.ndarray | None:
+        """The latent point behind the last asked x that is not told yet (an external session
+        records it when it asks)."""
+        return self._pending[-1].copy() if self._pending else None
+
     def ask(self) -> np.ndarray:
         z = np.asarray(self._glis.ask(), dtype=float)
         self._pending.append(z)

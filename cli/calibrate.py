@@ -27,6 +27,7 @@ def calibrate(
     rbf_epsilon: Annotated[Optional[float], typer.Option(help="GLIS RBF shape parameter (default: the model's).")] = None,
     seed: Annotated[Optional[int], typer.Option(help="Seed of Meta-GLIS's initial design and search (default: the model's).")] = None,
     experiment_seed: Annotated[int, typer.Option(help="Seed of the experiments' noise (same for every evaluation).")] = 0,
+    external: Annotated[bool, typer.Option("--external", help="Start a session for experiments calib does not run (a real machine): `calib ask OUT` gives each point, `calib tell OUT` records its result. Theta is optional.")] = False,
 ) -> None:
     """Calibrate one plant by GLIS in the model's latent space and save every experiment.
 
@@ -40,6 +41,12 @@ def calibrate(
 
     changes = {"budget": budget, "n_initial": n_initial, "initial": initial, "transform": transform, "delta": delta,
                "rbf_epsilon": rbf_epsilon, "seed": seed}
+    if external:
+        from calib_cli.session import start
+
+        start(model_dir, out, problem=problem, problem_option=problem_option, theta=theta, theta_vector=theta_vector,
+              dataset=dataset, changes={k: v for k, v in changes.items() if v is not None})
+        return
     th = [float(v) for v in theta_vector.split(",")] if theta_vector else parse_options(theta)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the warning that matters is printed as one line below

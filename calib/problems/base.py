@@ -44,6 +44,24 @@ class Evaluation:
     """Scalar extras (cost breakdown, iteration counts) stored beside the value."""
 
 
+@dataclass(frozen=True)
+class Setting:
+    """One hyperparameter as the controller uses it (``calib ask`` prints these)."""
+
+    name: str
+    value: float | int
+    """In the controller's own unit: an integer horizon, a sample time in s, a tolerance."""
+    unit: str = ""
+    description: str = ""
+
+
+def settings_by_name(space: Space, x: np.ndarray) -> list[Setting]:
+    """x by name, integer variables rounded: the controller settings of a family that has no
+    decoding of its own."""
+    return [Setting(v.name, int(round(val)) if v.integer else float(val), v.unit, v.description)
+            for v, val in zip(space.variables, np.asarray(x, dtype=float))]
+
+
 class BaseFamily:
     """A family of optimisation problems min_x f(x; theta), theta ~ p(theta).
 
@@ -98,6 +116,15 @@ class BaseFamily:
 
     def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
         raise ConfigError(f"problem {self.name!r} has no closed-loop experiment to simulate")
+
+    def controller_settings(self, x: np.ndarray) -> list[Setting]:
+        """x in the units the controller uses (a family that decodes x overrides this)."""
+        return settings_by_name(self.x_space, x)
+
+    def sample_time(self, x: np.ndarray) -> float | None:
+        """The controller's sample time under x, s (None: the family does not say; a measured
+        trajectory's time step is used instead)."""
+        return None
 
     def guard(self, value: float, info: Mapping[str, Any] | None = None) -> Evaluation:
         """Turn a raw value into an Evaluation, recording NaN or inf as a failure."""

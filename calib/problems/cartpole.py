@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from calib.errors import ConfigError, DataError
-from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation
+from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation, Setting
 from calib.shipped import shipped_fmu
 from calib.space import Space, Variable
 
@@ -347,7 +347,7 @@ class CartPoleFamily(BaseFamily):
         from calib.control.mpc import MPCSettings
         from calib.loop import ControllerDesign
 
-        dec = decode_x(x, authors=self.profile.decoding == "authors")
+        dec = self.decode(x)
         th = theta if self.options["mpc_model"] == "true" else self.nominal
         model = self.model()
         params = model.parameter_vector(dict(zip(THETA_NAMES, map(float, th))))
@@ -379,6 +379,29 @@ class CartPoleFamily(BaseFamily):
         theta = self.theta_space.check(np.asarray(theta, float), "theta", outside="allow")
         design = self.design(x, theta)
         return run_experiment(self.plant(theta), design, self.reference(), self.settings, self.timing, seed)
+
+    def controller_settings(self, x: np.ndarray) -> list[Setting]:
+        """The decoded MPC and observer settings: N_p and N_u in samples, Ts in s, OSQP's tolerances."""
+        d = self.decode(x)
+        names = self.x_space.names
+        out = [Setting("Q_du", d.q_du, "", "weight of the input increments"),
+               Setting("q_y11", d.q_y[0], "", "output weight on the cart position"),
+               Setting("q_y22", d.q_y[1], "", "output weight on the pole angle"),
+               Setting("N_p", d.N_p, "samples", "prediction horizon"),
+               Setting("N_u", d.N_u, "samples", "control horizon"),
+               Setting("Ts", d.Ts, "s", "sample time"),
+               Setting("eps_abs", d.eps_abs, "", "OSQP absolute tolerance"),
+               Setting("eps_rel", d.eps_rel, "", "OSQP relative tolerance")]
+        out += [Setting(n, float(v), "", "observer process variance") for n, v in zip(names[8:12], d.W_w)]
+        out += [Setting(n, float(v), "", "observer measurement variance") for n, v in zip(names[12:14], d.W_v)]
+        return out
+
+    def sample_time(self, x: np.ndarray) -> float:
+        return self.decode(x).Ts
+
+    def decode(self, x: np.ndarray) -> Decoded:
+        """x as this family's controller reads it (the profile chooses the decoding)."""
+        return decode_x(np.asarray(x, float), authors=self.profile.decoding == "authors")
 
     def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation:
         result = self.experiment(x, theta, seed)

@@ -22,6 +22,7 @@ from calib.manifest import atomic_write_text
 from calib.report import provenance as P
 from calib.report import sections as S
 from calib.report.runs import ORDER, find_runs, linked_runs
+from calib.report.session import session_section
 from calib.shipped import templates_dir
 
 TEMPLATE = "report.html.j2"
@@ -66,7 +67,7 @@ def build_sections(root: str | os.PathLike) -> tuple[list[S.Section], list[str],
     built: dict[int, S.Section] = {}
     for i in range(len(runs)):
         run = runs[i]
-        builder = S.BUILDERS.get(run.kind, S.generic_section)
+        builder = {**S.BUILDERS, "session": session_section}.get(run.kind, S.generic_section)
         try:
             built[i] = builder(run, ctx, f"sec-{i}")
         except (CalibError, KeyError, ValueError, TypeError, IndexError) as exc:

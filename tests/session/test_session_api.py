@@ -1,0 +1,164 @@
+"""The Python API of a calibration session: the same search as the internal run, one store."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.calibrate import MetaGLISSettings, calibrate
+from calib.embed import load_embedding
+from calib.errors import ConfigError, DataError
+from calib.problems.rosenbrock import RosenbrockFamily
+from calib.session import ASK_FILE, Calibration
+from calib.stored import load_stored
+
+FAMILY = RosenbrockFamily(3)
+THETA = FAMILY.sample_theta(1, seed=99)[0]
+
+
+def settings(initial: str = "data", budget: int = 9) -> MetaGLISSettings:
+    return MetaGLISSettings(budget=budget, n_initial=3, initial=initial, delta=0.1, rbf_epsilon=1.0, seed=4)
+
+
+def internal(rosen_run, s: MetaGLISSettings) -> pd.DataFrame:
+    emb = load_embedding(rosen_run["pca"])
+    return calibrate(FAMILY, THETA, emb, s, stored=load_stored(rosen_run["dataset"], FAMILY.spec)).history
+
+
+def drive_session(session: Calibration, rounds: int) -> list[np.ndarray]:
+    asked = []
+    for _ in range(rounds):
+        x = session.ask()
+        asked.append(x)
+        session.tell(x, FAMILY.evaluate(x, THETA).value)
+    return asked
+
+
+@pytest.mark.parametrize("initial, theta", [("data", None), ("nearest", THETA)])
+def test_session_asks_the_points_of_the_internal_run(rosen_run, tmp_path, initial, theta):
+    s = settings(initial)
+    session = Calibration(rosen_run["pca"], tmp_path / "s", theta=theta, settings=s)
+    asked = drive_session(session, s.budget)
+    h = internal(rosen_run, s)
+    np.testing.assert_array_equal(np.array(asked), h[[f"x.{n}" for n in FAMILY.x_space.names]].to_numpy())
+    x_best, f_best = session.best()
+    assert f_best == h["f"].min()
+    stored = pd.read_parquet(tmp_path / "s" / "history.parquet")
+    np.testing.assert_array_equal(stored["f"], h["f"])
+    np.testing.assert_array_equal(stored[["z.0", "z.1"]], h[["z.0", "z.1"]])
+
+
+def test_asking_again_returns_the_waiting_point_in_every_process(rosen_run, tmp_path):
+    run = tmp_path / "s"
+    a = Calibration(rosen_run["pca"], run, settings=settings())
+    drive_session(a, 4)  # past the initial design: the next point comes from the surrogate
+    x = a.ask()
+    np.testing.assert_array_equal(a.ask(), x)
+    # A fresh object (another process, a restarted notebook) sees the same waiting point...
+    b = Calibration.open(run)
+    np.testing.assert_array_equal(b.ask(), x)
+    assert json.loads((run / ASK_FILE).read_text())["trial"] == 4
+    # ...and either may tell it; the other continues from there.
+    b.tell(x, 1.5)
+    assert not (run / ASK_FILE).exists()
+    x5 = a.ask()
+    assert not np.array_equal(x5, x)
+    c = Calibration(rosen_run["pca"], tmp_path / "fresh", settings=settings())
+    for k in range(5):
+        xk = c.ask()
+        c.tell(xk, a.history()["f"].iloc[k])
+    np.testing.assert_array_equal(c.ask(), x5)
+
+
+def test_a_tell_without_its_ask_is_refused(rosen_run, tmp_path):
+    s = Calibration(rosen_run["pca"], tmp_path / "s", settings=settings())
+    with pytest.raises(ConfigError, match="no point .* is waiting"):
+        s.tell(value=1.0)
+    x = s.ask()
+    with pytest.raises(ConfigError, match="this x was never asked"):
+        s.tell(x + 0.1, 1.0)
+    with pytest.raises(ConfigError, match="trial 3 is not the one waiting"):
+        s.tell(value=1.0, trial=3)
+    with pytest.raises(ConfigError, match="finite"):
+        s.tell(x, float("nan"))
+    with pytest.raises(ConfigError, match="exactly one"):
+        s.tell(x, 1.0, failed="stop")
+    assert s.status().told == []
+
+
+def test_a_failure_is_recorded_and_penalised_with_the_familys_value(rosen_run, tmp_path):
+    s = Calibration(rosen_run["pca"], tmp_path / "s", settings=settings())
+    s.tell(s.ask(), 2.0)
+    told = s.tell(s.ask(), failed="emergency stop at t = 3 s")
+    assert (told.ok, told.value, told.reason, told.source) == (False, FAMILY.failure_value, "emergency stop at t = 3 s", "failed")
+    h = s.history()
+    assert h["ok"].tolist() == [True, False] and h["best_so_far"].tolist() == [2.0, 2.0]
+    assert s.best()[1] == 2.0
+
+
+def test_the_budget_ends_the_session(rosen_run, tmp_path):
+    s = Calibration(rosen_run["pca"], tmp_path / "s", settings=settings(budget=3))
+    drive_session(s, 3)
+    with pytest.raises(ConfigError, match="budget of 3 experiments is spent; the best is trial"):
+        s.ask()
+
+
+def test_a_second_process_waits_for_the_lock_then_is_refused(rosen_run, tmp_path):
+    run = tmp_path / "s"
+    s = Calibration(rosen_run["pca"], run, settings=settings(), lock_wait=0.0)
+    x = s.ask()
+    fd = os.open(run / ".lock", os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # another process in the middle of a step
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, b"4242\n", 0)
+    try:
+        with pytest.raises(DataError, match=r"another process \(4242\) is using the session"):
+            s.tell(x, 1.0)
+    finally:
+        os.close(fd)
+    s.tell(x, 1.0)
+    assert len(s.status().told) == 1
+
+
+def test_a_refitted_model_or_other_settings_are_refused(rosen_run, tmp_path):
+    import shutil
+
+    model = tmp_path / "model"
+    shutil.copytree(rosen_run["pca"], model)
+    s = Calibration(model, tmp_path / "s", settings=settings())
+    drive_session(s, 2)
+    with pytest.raises(DataError, match="another settings"):
+        Calibration(model, tmp_path / "s", settings=settings(budget=12))
+    meta = json.loads((model / "model.json").read_text())
+    meta["refit"] = 1
+    (model / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(DataError, match="was refitted since this session started"):
+        Calibration.open(tmp_path / "s").ask()
+
+
+def test_theta_outside_the_training_box_warns(rosen_run, tmp_path):
+    with pytest.warns(UserWarning, match="outside the training distribution: A="):
+        s = Calibration(rosen_run["pca"], tmp_path / "s", theta=FAMILY.theta_space.upper * 1.2)
+    assert s.settings.initial == "nearest"
+    assert "outside the training" in Calibration.open(tmp_path / "s").warning
+
+
+def test_a_step_killed_half_way_leaves_a_session_that_continues(rosen_run, tmp_path):
+    run = tmp_path / "s"
+    s = Calibration(rosen_run["pca"], run, settings=settings())
+    drive_session(s, 3)
+    x = s.ask()
+    # Killed during a tell: its journal line half written, its history not yet rewritten.
+    (run / "history.parquet").unlink()
+    with open(run / "journal.jsonl", "a") as fh:
+        fh.write('{"event": "tell", "trial": 3, "val')
+    again = Calibration.open(run)
+    np.testing.assert_array_equal(again.ask(), x)  # the torn tell does not count: trial 3 still waits
+    assert len(pd.read_parquet(run / "history.parquet")) == 3
+    again.tell(x, 0.5)
+    assert again.history()["f"].tolist()[-1] == 0.5 and len(again.history()) == 4
