@@ -30,6 +30,10 @@ PIPELINE = ("sweep", "train", "calibrate_plant", "validate_model", "render_repor
 
 
 def __getattr__(name: str):
+    if name == "Calibration":  # an external ask/tell session (calib.session)
+        from calib.session import Calibration
+
+        return Calibration
     if name in PIPELINE:
         from calib import pipeline
 
@@ -48,12 +52,3 @@ __all__ = [
     "__version__",
     *PIPELINE,
 ]
-
-
-def __getattr__(name: str):
-    # Imported on first use: ``import calib`` stays as light as its error classes.
-    if name == "Calibration":
-        from calib.session import Calibration
-
-        return Calibration
-    raise AttributeError(f"module 'calib' has no attribute {name!r}")

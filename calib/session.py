@@ -509,7 +509,7 @@ def _theta_vector(family, theta) -> np.ndarray:
         for name, v in theta.items():
             vec[space.index(name)] = float(v)
         return vec
-    return space.check(np.asarray(theta, dtype=float).reshape(-1), "theta")
+    return space.check(np.asarray(theta, dtype=float).reshape(-1), "theta", outside="allow")  # warned below
 
 
 def outside_training(theta_space: Sequence[Mapping[str, Any]] | None, theta: np.ndarray) -> str | None:
