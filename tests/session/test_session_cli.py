@@ -110,7 +110,11 @@ def test_report_renders_the_session_from_its_files(session, tmp_path):
                     "Best hyperparameters so far (trial 1, J = 2)", "Hyperparameters tried against the training optima"):
         assert heading in page, heading
     assert "could not be drawn" not in page and "failed: aborted before the start" in page
-    assert "Guarantee: no guarantee: this model has not been validated" in page
+    from markupsafe import escape  # the page's own escaping (Jinja autoescape)
+
+    # Whatever the model's validations say (other tests validate this shared model), as status says it.
+    guarantee = json.loads((session / "result.json").read_text())["guarantee"]
+    assert guarantee.startswith(("no guarantee", "guarantee")) and f"Guarantee: {escape(guarantee)}" in page
 
 
 def test_the_cli_and_the_python_api_continue_each_others_session(session, rosen_run, tmp_path):
