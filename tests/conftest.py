@@ -21,3 +21,18 @@ def rosen_run(tmp_path_factory) -> dict[str, Path]:
     train_model(root / "dataset", root / "ae", kind="autoencoder",
                 settings={"latent_dim": 2, "epochs": 60, "seed": 0})
     return {"root": root, "dataset": root / "dataset", "pca": root / "pca", "ae": root / "ae"}
+
+
+@pytest.fixture(scope="session")
+def foreign_fmus(tmp_path_factory) -> dict[str, Path]:
+    """The hand-written C FMUs of tests/fmus (FMI 2 and 3, arrays, a fixed step, one that aborts,
+    one that hangs, one without inputs), compiled once per session; they stand for users' FMUs."""
+    import importlib.util
+    import shutil
+
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to build the hand-written test FMUs")
+    spec = importlib.util.spec_from_file_location("calib_test_fmus", Path(__file__).parent / "fmus" / "build.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.build_all(tmp_path_factory.mktemp("foreign-fmus"))

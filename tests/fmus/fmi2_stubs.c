@@ -1,0 +1,25 @@
+/* The FMI 2 functions the test FMUs do not implement: FMPy binds every function of the
+   standard when it loads a binary, so each must exist; all return fmiError (3). This file does
+   not include the FMI headers, so one signature serves them all. */
+#define STUB(f) int f(void) { return 3; }
+STUB(fmi2CancelStep)
+STUB(fmi2DeSerializeFMUstate)
+STUB(fmi2FreeFMUstate)
+STUB(fmi2GetBoolean)
+STUB(fmi2GetBooleanStatus)
+STUB(fmi2GetDirectionalDerivative)
+STUB(fmi2GetFMUstate)
+STUB(fmi2GetInteger)
+STUB(fmi2GetIntegerStatus)
+STUB(fmi2GetRealOutputDerivatives)
+STUB(fmi2GetRealStatus)
+STUB(fmi2GetStatus)
+STUB(fmi2GetString)
+STUB(fmi2GetStringStatus)
+STUB(fmi2SerializeFMUstate)
+STUB(fmi2SerializedFMUstateSize)
+STUB(fmi2SetBoolean)
+STUB(fmi2SetFMUstate)
+STUB(fmi2SetInteger)
+STUB(fmi2SetRealInputDerivatives)
+STUB(fmi2SetString)
