@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from calib.errors import ConfigError
+from calib.errors import ConfigError, SimulationError
 
 
 def linearise_fmu(
@@ -27,12 +27,24 @@ def linearise_fmu(
     u_op: np.ndarray,
     Ts: float,
     rel_step: float = 1e-5,
+    internal_step: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(Ad, Bd, C, y_op) of x[k+1] = Ad x[k] + Bd u[k], y = y_op + C x around (x_op, u_op).
 
     ``state_vars`` are the FMU variables that hold the state, ``state_starts`` the start values
-    (parameters) that set them at initialisation, in the same order.
+    (parameters) that set them at initialisation, in the same order. ``internal_step`` is the
+    FMU's fixed internal step, if it has one: Ts must then be a whole multiple of it, since over
+    any other Ts the FMU's flow map depends on the phase of its steps and is no linear model.
+    A flow map that did not move at all (Ad = I, Bd = 0: an FMU whose step is longer than Ts)
+    is refused too, rather than handed to the MPC as a plant that ignores its input.
     """
+    if internal_step is not None:
+        steps = Ts / internal_step
+        if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+            raise ConfigError(
+                f"Ts = {Ts:g} s is not a whole multiple of the FMU's fixed internal step {internal_step:g} s; "
+                "the FMU cannot be linearised over it"
+            )
     if len(state_vars) != len(state_starts):
         raise ConfigError(f"{len(state_vars)} state variables but {len(state_starts)} start values to set them")
     x_op = np.asarray(x_op, float)
@@ -77,4 +89,10 @@ def linearise_fmu(
     for name, M in (("Ad", Ad), ("Bd", Bd), ("C", C)):
         if not np.all(np.isfinite(M)):
             raise ConfigError(f"numerical linearisation of the FMU gave a non-finite {name}")
+    if nu and np.array_equal(Ad, np.eye(nx)) and not np.any(Bd):
+        raise SimulationError(
+            f"the FMU's state did not move over Ts = {Ts:g} s (Ad = I, Bd = 0): its internal step is "
+            "probably longer than Ts; give it in [model] internal_step so Ts becomes a multiple of it",
+            fmu=getattr(getattr(session, "path", None), "name", ""), status="frozen",
+        )
     return Ad, Bd, C, y_op

@@ -298,20 +298,22 @@ class QPData:
         # multiply of a strided view of d into a strided view of a buffer whose other entries
         # never change: a handful of ufunc calls per step instead of gathers and scatters
         # (this runs every step). The views are made once, on a buffer d is copied into.
-        q_map, g_map = sp.coo_matrix(self.Gq), sp.coo_matrix(self.G)
-        for M in (q_map, g_map):
-            if len(np.unique(M.row)) != M.nnz:
-                raise ConfigError("per-step data map has a row with more than one entry")
+        #
+        # A row with several entries (outputs that share a state, C = [[1, 0], [1, 1]], put two
+        # references into one gradient entry) is split into layers of at most one entry per
+        # row: the first layer writes its rows, each further layer adds into rows it shares
+        # with the first, so C = I pays nothing for it.
+        q_layers, g_layers = _layers(sp.coo_matrix(self.Gq)), _layers(sp.coo_matrix(self.G))
         d = np.zeros(self.Gq.shape[1])
         q = np.zeros(self.Gq.shape[0])
         # l and u are the rows of one array, so one add shifts a run of both bounds.
         bounds = np.vstack([self.lbg, self.ubg])
-        q_ops = tuple((d[cols], vals, q[rows]) for rows, cols, vals in _strided_runs(q_map))
+        q_ops = tuple((d[cols], vals, q[rows]) for rows, cols, vals in _strided_runs(q_layers[0]))
         # A bound shifted by d itself (x_0 = x_hat, the rate bound on u_0 - u_prev) skips the
         # multiply by ones, which changes nothing.
         g_ops = tuple(
             (d[cols], None if np.all(vals == 1.0) else vals, np.empty(len(vals)), bounds[:, rows].copy(), bounds[:, rows])
-            for rows, cols, vals in _strided_runs(g_map)
+            for rows, cols, vals in _strided_runs(g_layers[0])
         )
         # The whole update as one flat list of ufunc calls with positional outputs.
         calls = [(np.multiply, d_run, vals, q_run) for d_run, vals, q_run in q_ops]
@@ -319,6 +321,13 @@ class QPData:
             if vals is not None:
                 calls.append((np.multiply, d_run, vals, shift))
             calls.append((np.add, base, d_run if vals is None else shift, bounds_run))
+        for layers, target in ((q_layers, q), (g_layers, bounds)):
+            for layer in layers[1:]:
+                for rows, cols, vals in _strided_runs(layer):
+                    tmp = np.empty(len(vals))
+                    out = target[rows] if target is q else target[:, rows]
+                    calls.append((np.multiply, d[cols], vals, tmp))
+                    calls.append((np.add, out, tmp, out))
         object.__setattr__(self, "_d", d)
         object.__setattr__(self, "_calls", tuple(calls))
         object.__setattr__(self, "_bufs", (q, bounds[0], bounds[1]))
@@ -333,6 +342,18 @@ class QPData:
         for ufunc, a, b, out in self._calls:
             ufunc(a, b, out)
         return self._bufs
+
+
+def _layers(M: sp.coo_matrix) -> list[sp.coo_matrix]:
+    """M as a sum of maps with at most one entry per row: the k-th entry of each row goes to layer k."""
+    order = np.lexsort((M.col, M.row))
+    rows, cols, vals = M.row[order], M.col[order], M.data[order]
+    rank = np.zeros(len(rows), dtype=np.int64)
+    if len(rows):
+        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        rank = np.arange(len(rows)) - np.repeat(starts, np.diff(np.r_[starts, len(rows)]))
+    n_layers = max(1, int(rank.max()) + 1 if len(rank) else 1)
+    return [sp.coo_matrix((vals[rank == k], (rows[rank == k], cols[rank == k])), shape=M.shape) for k in range(n_layers)]
 
 
 def _strided_runs(M: sp.coo_matrix) -> list[tuple[slice, slice, np.ndarray]]:

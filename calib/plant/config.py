@@ -59,7 +59,7 @@ class PlantConfig:
     fmu: Path
     """The .fmu file (absolute, or relative to the working directory)."""
     inputs: tuple[str, ...]
-    """Input variables the controller drives, in the controller's order."""
+    """Input variables the controller drives, in the controller's order (may be empty)."""
     outputs: tuple[str, ...]
     """Measured variables, in the controller's order."""
     theta: tuple[ThetaParameter, ...] = ()
@@ -118,7 +118,9 @@ class PlantConfig:
         fmu = Path(data["fmu"])
         if not fmu.is_absolute() and base_dir is not None:
             fmu = Path(base_dir) / fmu
-        inputs = _names(data, "inputs", where, required=True)
+        # A plant without inputs is valid (objectives that tune parameters need none); the MPC says
+        # so itself when it has nothing to drive.
+        inputs = _names(data, "inputs", where)
         outputs = _names(data, "outputs", where, required=True)
         theta = _theta(data.get("theta", {}), where)
         initial_state, initial_values = _initial(data.get("initial_state", ()), where)
@@ -128,7 +130,7 @@ class PlantConfig:
 
     def checked(self) -> "PlantConfig":
         """Check every name against the FMU; returns a copy with units and descriptions filled in."""
-        from calib.plant.session import _variables, close_matches, open_model_description
+        from calib.plant.session import _variables, check_exchangeable, close_matches, open_model_description
 
         md = open_model_description(self.fmu)
         variables = _variables(md)
@@ -137,10 +139,7 @@ class PlantConfig:
         def get(name: str, role: str):
             if name not in variables:
                 raise FMUError(f"{label}: {role} {name!r} is not a variable of the FMU{close_matches(name, variables)}")
-            v = variables[name]
-            if not v.is_real:
-                raise FMUError(f"{label}: {role} {name!r} is a {v.type} variable; calib needs real variables")
-            return v
+            return check_exchangeable(label, name, variables[name], role)
 
         for n in self.inputs:
             v = get(n, "input")
@@ -148,6 +147,12 @@ class PlantConfig:
                 raise FMUError(f"{label}: input {n!r} has causality {v.causality!r}, expected 'input'")
         for n in self.outputs:
             v = get(n, "output")
+            if v.derivative_of:
+                raise FMUError(
+                    f"{label}: output {n!r} is the time derivative of the state {v.derivative_of!r}; a measured output "
+                    "must be a variable the FMU calculates from its state (an output or a local), such as "
+                    f"{v.derivative_of!r} itself"
+                )
             if v.causality not in ("output", "local"):
                 raise FMUError(
                     f"{label}: output {n!r} has causality {v.causality!r}; outputs must be calculated by the FMU "

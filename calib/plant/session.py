@@ -23,7 +23,7 @@ import shutil
 import tempfile
 import zipfile
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
@@ -40,7 +40,12 @@ _FATAL = 4
 
 @dataclass(frozen=True)
 class VariableInfo:
-    """One scalar variable of a model description, with the fields calib checks names against."""
+    """One variable of a model description, with the fields calib checks names against.
+
+    An FMI 3 array ``y`` with dimensions (3,) appears as ``y`` (``shape`` (3,)) and as its
+    elements ``y[1]``, ``y[2]``, ``y[3]`` (1-based, row-major, as Modelica writes them), each with
+    the array's value reference and its flat position in ``element``.
+    """
 
     name: str
     value_reference: int
@@ -53,10 +58,27 @@ class VariableInfo:
     description: str
     min: float | None
     max: float | None
+    shape: tuple[int, ...] = ()
+    """Dimensions of an FMI 3 array (the whole array's entry); () for scalars and elements."""
+    element: int = -1
+    """Flat (row-major) index of an array element within its array; -1 otherwise."""
+    array: str = ""
+    """Name of the array an element belongs to."""
+    derivative_of: str = ""
+    """The state this variable is the time derivative of ('' if none)."""
 
     @property
     def is_real(self) -> bool:
         return self.type in _REAL_TYPES
+
+    @property
+    def is_array(self) -> bool:
+        return bool(self.shape)
+
+    @property
+    def type_label(self) -> str:
+        """'Float64', or 'Float64[2,3]' for an array."""
+        return f"{self.type}[{','.join(map(str, self.shape))}]" if self.shape else self.type
 
     @property
     def start_settable(self) -> bool:
@@ -75,23 +97,50 @@ def _float_or_none(text) -> float | None:
         return None
 
 
+def _starts(text, size: int) -> tuple[float, ...]:
+    """The start values of an array (a space-separated list in FMI 3; one value means all)."""
+    if text is None:
+        return (0.0,) * size
+    try:
+        values = [float(s) for s in str(text).split()]
+    except ValueError:
+        return (0.0,) * size
+    if len(values) == 1:
+        values = values * size
+    return tuple(values) if len(values) == size else (0.0,) * size
+
+
+def _element_names(name: str, shape: tuple[int, ...]) -> list[str]:
+    return [f"{name}[{','.join(str(i + 1) for i in idx)}]" for idx in itertools.product(*(range(n) for n in shape))]
+
+
 def _variables(model_description) -> dict[str, VariableInfo]:
     out: dict[str, VariableInfo] = {}
     for v in model_description.modelVariables:
         unit = v.unit or (v.declaredType.unit if v.declaredType is not None and getattr(v.declaredType, "unit", None) else "")
-        out[v.name] = VariableInfo(
+        shape = tuple(int(n) for n in (getattr(v, "shape", None) or ()))
+        derivative = getattr(v, "derivative", None)
+        info = VariableInfo(
             name=v.name,
             value_reference=int(v.valueReference),
             type=str(v.type),
             causality=str(v.causality or "local"),
             variability=str(v.variability or "continuous"),
             initial=str(v.initial or ""),
-            start=_float_or_none(v.start),
+            start=None if shape else _float_or_none(v.start),
             unit=unit or "",
             description=v.description or "",
             min=_float_or_none(v.min),
             max=_float_or_none(v.max),
+            shape=shape,
+            derivative_of=getattr(derivative, "name", "") or "",
         )
+        out[v.name] = info
+        if shape:
+            starts = _starts(v.start, int(np.prod(shape)))
+            for k, element in enumerate(_element_names(v.name, shape)):
+                out.setdefault(element, replace(info, name=element, shape=(), element=k, array=v.name,
+                                                start=starts[k]))
     return out
 
 
@@ -242,18 +291,34 @@ _DISPATCH2 = _make_dispatch2()
 
 
 class ValueRefs:
-    """Preallocated value references and a value buffer for the fast path of one name list."""
+    """Preallocated value references and a value buffer for the fast path of one name list.
 
-    __slots__ = ("names", "vrs", "n", "values", "_n", "_vr_ptr", "_val_ptr")
+    Names of FMI 3 array elements (``y[2]``) share their array's value reference: the FMU is
+    asked for whole arrays (``n_values`` doubles in all) and ``positions`` picks the elements.
+    """
 
-    def __init__(self, names: Sequence[str], vrs: Sequence[int]):
+    __slots__ = ("names", "vrs", "n", "n_values", "values", "positions", "segments", "_n", "_nv", "_vr_ptr",
+                 "_val_ptr", "_buf")
+
+    def __init__(self, names: Sequence[str], vrs: Sequence[int], sizes: Sequence[int] | None = None,
+                 positions: Sequence[int] | None = None):
         self.names = tuple(names)
-        self.n = len(vrs)
-        self._n = ctypes.c_size_t(self.n)  # passed as is: ctypes would convert an int every call
-        self.vrs = (ctypes.c_uint32 * max(self.n, 1))(*vrs)
+        self.n = len(self.names)
+        self._n = ctypes.c_size_t(len(vrs))  # passed as is: ctypes would convert an int every call
+        self.vrs = (ctypes.c_uint32 * max(len(vrs), 1))(*vrs)
         self.values = np.zeros(self.n)
+        if sizes is None:
+            self.n_values, self.positions, self.segments = self.n, None, ()
+            self._buf = self.values
+        else:
+            offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+            self.n_values = int(offsets[-1])
+            self.positions = np.asarray(positions, dtype=np.intp)
+            self.segments = tuple((int(vr), int(o), int(s)) for vr, o, s in zip(vrs, offsets, sizes))
+            self._buf = np.zeros(self.n_values)
+        self._nv = ctypes.c_size_t(self.n_values)
         self._vr_ptr = ctypes.cast(self.vrs, ctypes.c_void_p)
-        self._val_ptr = self.values.ctypes.data_as(ctypes.c_void_p)
+        self._val_ptr = self._buf.ctypes.data_as(ctypes.c_void_p)
 
     def __repr__(self) -> str:
         return f"ValueRefs({list(self.names)})"
@@ -288,7 +353,6 @@ class FMUPlant:
         self.fmi_version = int(md.fmiVersion[0])
         self.name = md.modelName or self.path.stem
         self.variables: dict[str, VariableInfo] = _variables(md)
-        self._by_vr = {v.value_reference: v for v in self.variables.values() if v.is_real}
         default = md.defaultExperiment.stepSize if md.defaultExperiment is not None else None
         self.step_size = float(step_size if step_size is not None else (default or 1e-3))
         if not self.step_size > 0:
@@ -303,6 +367,9 @@ class FMUPlant:
         self._messages: deque[str] = deque(maxlen=20)
         self._log_token = next(_TOKENS)
         self._set_cache: dict = {}
+        self._array_starts = {v.value_reference: np.array([e.start for e in self.variables.values() if e.array == v.name])
+                              for v in self.variables.values() if v.is_array}
+        self._array_values = {vr: s.copy() for vr, s in self._array_starts.items()}
         self._fmu = None
         self._unzipdir = _extract(self.path)
         self._instantiate()
@@ -334,35 +401,51 @@ class FMUPlant:
             modelIdentifier=md.coSimulation.modelIdentifier,
             instanceName=self.instance_name,
         )
+        cwd = os.getcwd()  # FMPy changes into the binary's folder and stays there when loading fails
         try:
-            if self.fmi_version == 2:
-                from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions
-                from fmpy.fmi2 import defaultCallbacks
+            try:
+                if self.fmi_version == 2:
+                    from fmpy.fmi2 import FMU2Slave
 
-                fmu = FMU2Slave(**common)
-                cb = fmi2CallbackFunctions()
-                cb.allocateMemory = defaultCallbacks.allocateMemory
-                cb.freeMemory = defaultCallbacks.freeMemory
-                cb.componentEnvironment = self._log_token
-                _SINKS[self._log_token] = self._messages
-                self._callbacks = cb
-                # FMI 2 loggers are variadic: FMPy's native proxy formats the message for Python.
-                self._arm_logger()
-                fmu.instantiate(callbacks=cb)
-            else:
-                from fmpy.fmi3 import FMU3Slave
+                    fmu = FMU2Slave(**common)
+                else:
+                    from fmpy.fmi3 import FMU3Slave
 
-                fmu = FMU3Slave(**common)
-                fmu.instantiate(logMessage=self._log3)
-        except (OSError, AttributeError) as exc:
-            raise FMUError(f"{self.path}: cannot load the FMU's binary: {exc}") from exc
-        except FMICallException as exc:
-            raise FMUError(f"{self.path}: {exc}{self._last_message()}") from exc
-        except Exception as exc:  # FMPy raises a bare Exception when instantiate returns NULL
-            raise FMUError(f"{self.path}: the FMU refused to instantiate{self._last_message()}") from exc
+                    fmu = FMU3Slave(**common)
+            except Exception as exc:  # FMPy wraps the loader's OSError in a bare Exception
+                raise FMUError(f"{self.path}: cannot load the FMU's binary: {self._load_cause(exc)}") from exc
+            try:
+                if self.fmi_version == 2:
+                    from fmpy.fmi2 import fmi2CallbackFunctions
+                    from fmpy.fmi2 import defaultCallbacks
+
+                    cb = fmi2CallbackFunctions()
+                    cb.allocateMemory = defaultCallbacks.allocateMemory
+                    cb.freeMemory = defaultCallbacks.freeMemory
+                    cb.componentEnvironment = self._log_token
+                    _SINKS[self._log_token] = self._messages
+                    self._callbacks = cb
+                    # FMI 2 loggers are variadic: FMPy's native proxy formats the message for Python.
+                    self._arm_logger()
+                    fmu.instantiate(callbacks=cb)
+                else:
+                    fmu.instantiate(logMessage=self._log3)
+            except FMICallException as exc:
+                raise FMUError(f"{self.path}: {exc}{self._last_message()}") from exc
+            except Exception as exc:  # FMPy raises a bare Exception when instantiate returns NULL
+                cause = self._last_message() or (f": {exc}" if str(exc) else "")
+                raise FMUError(f"{self.path}: the FMU refused to instantiate{cause}") from exc
+        finally:
+            os.chdir(cwd)
         self._fmu = fmu
         self._state = "instantiated"
         self._bind_fast_path()
+
+    def _load_cause(self, exc: BaseException) -> str:
+        """The loader's own words ('file too short', 'undefined symbol: ...'), without temp paths."""
+        inner = exc.__context__ if isinstance(exc.__context__, OSError) else exc
+        text = str(inner) or type(inner).__name__
+        return text.replace(self._unzipdir + os.sep, "").replace(self._unzipdir, "")
 
     def _bind_fast_path(self) -> None:
         # Fresh function pointers (dll[name] is not cached) so FMPy's own argtypes stay untouched.
@@ -460,9 +543,7 @@ class FMUPlant:
 
     def _real(self, name: str) -> VariableInfo:
         v = self.variable(name)
-        if not v.is_real:
-            raise FMUError(f"{self.path.name}: {name!r} is a {v.type} variable; calib exchanges real values only")
-        return v
+        return check_exchangeable(self.path.name, name, v)
 
     # -- setup ---------------------------------------------------------------------------------------
 
@@ -483,6 +564,7 @@ class FMUPlant:
             self._check(self._c_reset(self._component), "reset")
         self._state = "instantiated"
         self.time = 0.0
+        self._array_values = {vr: s.copy() for vr, s in self._array_starts.items()}
 
     def set_parameters(self, values: Mapping[str, float]) -> None:
         """Set parameters by name: fixed ones before initialisation, tunable ones any time."""
@@ -544,7 +626,7 @@ class FMUPlant:
         entry = self._set_cache.get((role, names))
         if entry is None:
             late = [self._check_name(role, n) for n in names]
-            refs = ValueRefs(names, [self.variables[n].value_reference for n in names])
+            refs = self._refs(names)
             entry = self._set_cache[(role, names)] = (refs, late)
         refs, late = entry
         if self._state != "instantiated" and not all(late):
@@ -579,7 +661,7 @@ class FMUPlant:
         key = ("get", tuple(names))
         refs = self._set_cache.get(key)
         if refs is None:
-            refs = self._set_cache[key] = ValueRefs(names, [self._real(n).value_reference for n in names])
+            refs = self._set_cache[key] = self._refs(names)
         return self.get_real(refs)
 
     def get_outputs(self, names: Sequence[str] | None = None) -> dict[str, float]:
@@ -603,30 +685,67 @@ class FMUPlant:
             v = self._real(n)
             if v.causality != "input":
                 raise FMUError(f"{self.path.name}: {n!r} is {_article(v.causality)}, not an input")
-        return ValueRefs(names, [self.variables[n].value_reference for n in names])
+        return self._refs(names)
 
     def output_refs(self, names: Sequence[str]) -> ValueRefs:
         """Prepared references of readable variables (outputs, locals, parameters) for :meth:`get_real`."""
-        return ValueRefs(names, [self._real(n).value_reference for n in names])
+        return self._refs(names)
+
+    def _refs(self, names: Sequence[str]) -> ValueRefs:
+        """References of real scalars and array elements (arrays are exchanged whole)."""
+        infos = [self._real(n) for n in names]
+        if not any(v.array for v in infos):
+            return ValueRefs(names, [v.value_reference for v in infos])
+        vrs: list[int] = []
+        sizes: list[int] = []
+        offset: dict[int, int] = {}
+        positions = []
+        for v in infos:
+            vr = v.value_reference
+            if vr not in offset:
+                offset[vr] = sum(sizes)
+                vrs.append(vr)
+                sizes.append(len(self._array_starts[vr]) if v.array else 1)
+            positions.append(offset[vr] + max(v.element, 0))
+        return ValueRefs(names, vrs, sizes, positions)
 
     def set_real(self, refs: ValueRefs, values) -> None:
         """Set the variables of ``refs`` to ``values`` (a sequence of refs.n floats)."""
+        if refs.positions is not None:  # arrays: the elements not named keep their last values
+            self._set_arrays(refs, values)
+            return
         refs.values[:] = values
         if self.fmi_version == 2:
             status = self._c_set(self._component, refs._vr_ptr, refs._n, refs._val_ptr)
         else:
-            status = self._c_set(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._n)
+            status = self._c_set(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._nv)
         if status > _WARNING:
             self._fail("set", status)
+
+    def _set_arrays(self, refs: ValueRefs, values) -> None:
+        buf = refs._buf
+        for vr, o, s in refs.segments:
+            if vr in self._array_values:
+                buf[o : o + s] = self._array_values[vr]
+        buf[refs.positions] = values
+        refs.values[:] = values
+        status = self._c_set(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._nv)
+        if status > _WARNING:
+            self._fail("set", status)
+        for vr, o, s in refs.segments:
+            if vr in self._array_values:
+                self._array_values[vr] = buf[o : o + s].copy()
 
     def get_real(self, refs: ValueRefs) -> np.ndarray:
         """Values of the variables of ``refs`` (a new array)."""
         if self.fmi_version == 2:
             status = self._c_get(self._component, refs._vr_ptr, refs._n, refs._val_ptr)
         else:
-            status = self._c_get(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._n)
+            status = self._c_get(self._component, refs._vr_ptr, refs._n, refs._val_ptr, refs._nv)
         if status > _WARNING:
             self._fail("get", status)
+        if refs.positions is not None:
+            return refs._buf[refs.positions]
         return refs.values.copy()
 
     def exchange(self, inputs: ValueRefs, values, dt: float, outputs: ValueRefs) -> np.ndarray:
@@ -684,6 +803,20 @@ class FMUPlant:
             raise FMUError(f"{self.path.name}: initialise first (setup() or initialize())")
         if self._state in ("failed", "fatal"):
             raise FMUError(f"{self.path.name}: the previous run failed; call setup() to start a new run")
+
+
+def check_exchangeable(label: str, name: str, v: VariableInfo, role: str = "") -> VariableInfo:
+    """``v`` if calib can read and write it (a Float64/Real scalar or array element); else one line why."""
+    what = f"{role} {name!r}" if role else repr(name)
+    if v.is_array:
+        elements = _element_names(name, v.shape)
+        listed = f"{elements[0]} .. {elements[-1]}" if len(elements) > 1 else elements[0]
+        hint = f"; name its elements ({listed})" if v.is_real else ""
+        raise FMUError(f"{label}: {what} is an array {v.type_label}{hint}")
+    if not v.is_real:
+        kind = f"an element of the array {v.array!r} of type {v.type}" if v.array else f"a {v.type} variable"
+        raise FMUError(f"{label}: {what} is {kind}; calib exchanges Float64 (FMI 3) and Real (FMI 2) values only")
+    return v
 
 
 def _article(causality: str) -> str:

@@ -58,16 +58,29 @@ from typing import Any
 
 import numpy as np
 
-from calib.errors import ConfigError
+from calib.errors import ConfigError, FMUError
 from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation
 from calib.space import Space, Variable
 
 # "sweep" belongs to `calib dataset` (calib.dataset.sweep_section), which reads it from the same file.
 _TOP = {"name", "plant", "model", "controller", "experiment", "reference", "x", "sweep"}
-_MODEL = {"states", "state_starts", "linearisation", "casadi", "x_op", "u_op", "mpc_model", "nominal_theta"}
+_MODEL = {"states", "state_starts", "linearisation", "casadi", "x_op", "u_op", "mpc_model", "nominal_theta",
+          "internal_step"}
 _CONTROLLER = {"u_max", "du_rate", "y_max", "slack_weight"}
-_EXPERIMENT = {"T_exp", "y_limits", "perf_weights", "noise_std", "disturbance_std", "disturbance_bandwidth"}
-_OPTIONS = {"T_exp", "timing", "kappa", "c0", "c_it", "timing_file", "clock", "osqp", "mpc_model", "observer_start"}
+_EXPERIMENT = {"T_exp", "y_limits", "perf_weights", "noise_std", "disturbance_std", "disturbance_bandwidth", "timeout"}
+_OPTIONS = {"T_exp", "timing", "kappa", "c0", "c_it", "timing_file", "clock", "osqp", "mpc_model", "observer_start",
+            "timeout"}
+_NUMBER_OPTIONS = ("T_exp", "kappa", "c0", "c_it", "timeout")
+
+PROBE_TIMEOUT = 30.0
+"""Seconds the speed probe of an FMU (the first call of a family without a set timeout) may take."""
+
+
+def default_timeout(T_exp: float, seconds_per_second: float) -> float:
+    """Timeout of one experiment: 30 s plus 20 times what T_exp seconds take, the FMU alone taking
+    ``seconds_per_second`` (measured) and the controller at most one more second per second
+    (a slower step stops the experiment as too slow to compute)."""
+    return 30.0 + 20.0 * T_exp * (1.0 + max(0.0, seconds_per_second))
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
@@ -77,6 +90,45 @@ def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
     return table
+
+
+def _number(value, what: str) -> float:
+    """A finite number from a TOML value or an option string ("abc" is a one-line error)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{what} must be a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ConfigError(f"{what} must be a finite number, got {value!r}")
+    return number
+
+
+def _name_list(value, where: str) -> list[str]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, (list, tuple)) or not all(isinstance(n, str) and n for n in value):
+        raise ConfigError(f"{where} must be a list of FMU variable names, got {value!r}")
+    return list(value)
+
+
+def _profile(value, where: str) -> list[tuple[float, float]]:
+    """A reference as (time, value) breakpoints with non-decreasing times."""
+    example = "e.g. [[0, 0], [1, 50]]"
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return [(0.0, float(value))]  # a constant set-point
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ConfigError(f"{where} must be a list of [time, value] pairs ({example}) or one number, got {value!r}")
+    points = []
+    for item in value:
+        if not isinstance(item, (list, tuple)) or len(item) != 2:
+            raise ConfigError(f"{where} must be a list of [time, value] pairs ({example}); {item!r} is not a pair")
+        t, v = (_number(item[0], f"{where}: a time"), _number(item[1], f"{where}: a value"))
+        if points and t < points[-1][0]:
+            raise ConfigError(f"{where}: times must not decrease, got {points[-1][0]:g} then {t:g}")
+        points.append((t, v))
+    return points
 
 
 def _x_variables(outputs, states) -> list[tuple[Variable, float]]:
@@ -100,7 +152,7 @@ class TomlFamily(BaseFamily):
 
     failure_value = CRASH_VALUE
 
-    def __init__(self, path: str | Path, **options: Any):
+    def __init__(self, path: str | Path, *, isolated: bool = True, **options: Any):
         from calib.control.mpc import OSQPOptions
         from calib.loop import ExperimentSettings
         from calib.plant import PlantConfig
@@ -109,7 +161,12 @@ class TomlFamily(BaseFamily):
         unknown = set(options) - _OPTIONS
         if unknown:
             raise ConfigError(f"unknown option(s) {sorted(unknown)} for problem {str(self.path)!r}; it accepts {sorted(_OPTIONS)}")
+        for key in _NUMBER_OPTIONS:
+            if key in options:
+                _number(options[key], f"problem option {key}")
         self.options = dict(options)
+        self.isolated = isolated
+        """Experiments run in a child process that a timeout or an FMU crash can kill (the default)."""
         try:
             data = tomllib.loads(self.path.read_text())
         except tomllib.TOMLDecodeError as exc:
@@ -120,6 +177,12 @@ class TomlFamily(BaseFamily):
         where = str(self.path)
         self.plant_config = PlantConfig.from_dict(data["plant"], base_dir=self.path.parent, where=f"{where} [plant]")
         pc = self.plant_config
+        if not pc.theta:
+            raise ConfigError(f"{where} [plant.theta]: name at least one FMU parameter that varies across the family, "
+                              "e.g. R = { lower = 0.5, upper = 2.0 }")
+        if not pc.inputs:
+            raise ConfigError(f"{where} [plant] inputs: the MPC needs at least one FMU input to drive; this plant "
+                              "has none named")
         self.name = str(data.get("name", self.path.stem))
         model = _check_keys(data.get("model", {}), _MODEL, f"{where} [model]")
         ctrl = _check_keys(data.get("controller", {}), _CONTROLLER, f"{where} [controller]")
@@ -137,14 +200,14 @@ class TomlFamily(BaseFamily):
         self.casadi_path = casadi_path
         if self.linearisation == "auto":
             self.linearisation = "casadi" if casadi_path.is_file() else "fmu"
-        self.state_names = tuple(model.get("states", ()))
+        self.state_names = tuple(_name_list(model.get("states", ()), f"{where} [model] states"))
         if self.linearisation == "casadi":
             self._model = self._load_model()
             if not self.state_names:
                 self.state_names = tuple(self._model.states)
         if not self.state_names:
             raise ConfigError(f"{where} [model] states: name the FMU variables that hold the state")
-        self.state_starts = tuple(model.get("state_starts", pc.initial_state))
+        self.state_starts = tuple(_name_list(model.get("state_starts", pc.initial_state), f"{where} [model] state_starts"))
         if len(self.state_starts) != len(self.state_names):
             raise ConfigError(
                 f"{where} [model]: {len(self.state_names)} states {list(self.state_names)} but "
@@ -154,45 +217,101 @@ class TomlFamily(BaseFamily):
         self.x_op = self._vec(model.get("x_op", [0.0] * nx), nx, "[model] x_op")
         self.u_op = self._vec(model.get("u_op", [0.0] * nu), nu, "[model] u_op")
         self.theta_space = pc.theta_space()
-        nominal = model.get("nominal_theta", {})
+        nominal = _check_keys(model.get("nominal_theta", {}), set(self.theta_space.names), f"{where} [model] nominal_theta")
         centre = (self.theta_space.lower + self.theta_space.upper) / 2
-        self.nominal = np.array([float(nominal.get(n, c)) for n, c in zip(self.theta_space.names, centre)])
+        self.nominal = np.array([_number(nominal.get(n, c), f"{where} [model] nominal_theta.{n}")
+                                 for n, c in zip(self.theta_space.names, centre)])
         self.mpc_model = self.options.get("mpc_model", model.get("mpc_model", "true"))
         if self.mpc_model not in ("true", "nominal"):
             raise ConfigError(f"mpc_model must be 'true' or 'nominal', got {self.mpc_model!r}")
+        vetted = self._vet(where)
+        self.internal_step = vetted["step"]
+        if "internal_step" in model:
+            self.internal_step = _number(model["internal_step"], f"{where} [model] internal_step")
+            if not self.internal_step > 0:
+                raise ConfigError(f"{where} [model] internal_step must be positive seconds, got {self.internal_step!r}")
+        """The FMU's fixed internal step (s), or None: Ts is then a multiple of it."""
 
         self.controller = {
             "u_max": tuple(self._vec(ctrl.get("u_max", [math.inf] * nu), nu, "[controller] u_max")),
             "du_rate": tuple(self._vec(ctrl.get("du_rate", [1e12] * nu), nu, "[controller] du_rate")),
             "y_max": tuple(self._vec(ctrl.get("y_max", [math.inf] * ny), ny, "[controller] y_max")),
-            "slack_weight": float(ctrl.get("slack_weight", 1e3)),
+            "slack_weight": _number(ctrl.get("slack_weight", 1e3), f"{where} [controller] slack_weight"),
         }
         self.settings = ExperimentSettings(
-            T_exp=float(self.options.get("T_exp", exp.get("T_exp", 10.0))),
+            T_exp=float(self.options.get("T_exp", _number(exp.get("T_exp", 10.0), f"{where} [experiment] T_exp"))),
             timing=self.options.get("timing", "model"),
             clock=self.options.get("clock", "wall"),
             y_limits=tuple(self._vec(exp.get("y_limits", [math.inf] * ny), ny, "[experiment] y_limits")),
             perf_weights=tuple(self._vec(exp.get("perf_weights", [1.0] * ny), ny, "[experiment] perf_weights")),
             noise_std=tuple(self._vec(exp.get("noise_std", [0.0] * ny), ny, "[experiment] noise_std")),
-            disturbance_std=float(exp.get("disturbance_std", 0.0)),
-            disturbance_bandwidth=float(exp.get("disturbance_bandwidth", 5.0)),
+            disturbance_std=_number(exp.get("disturbance_std", 0.0), f"{where} [experiment] disturbance_std"),
+            disturbance_bandwidth=_number(exp.get("disturbance_bandwidth", 5.0), f"{where} [experiment] disturbance_bandwidth"),
         )
-        self.profiles = [ref.get(o, [[0.0, 0.0]]) for o in pc.outputs]
+        timeout = self.options.get("timeout", exp.get("timeout"))
+        if timeout is not None:
+            timeout = _number(timeout, f"{where} [experiment] timeout" if "timeout" not in self.options else "problem option timeout")
+            if not timeout > 0:
+                raise ConfigError(f"{where} [experiment] timeout must be positive seconds, got {timeout!r}")
+        self.timeout = timeout
+        """Seconds one experiment may take before it is stopped; None: derived from T_exp and the FMU's speed."""
+        self._default_timeout: float | None = None
+        self.profiles = [_profile(ref.get(o, [[0.0, 0.0]]), f"{where} [reference] {o}") for o in pc.outputs]
         self.osqp = OSQPOptions(**(self.options.get("osqp") or {}))
         self.observer_start = self.options.get("observer_start", "true")
 
         xs = _check_keys(data.get("x", {}), {v.name for v, _ in _x_variables(pc.outputs, self.state_names)}, f"{where} [x]")
         variables, defaults = [], []
         for var, default in _x_variables(pc.outputs, self.state_names):
-            spec = _check_keys(xs.get(var.name, {}), {"lower", "upper", "default"}, f"{where} [x] {var.name}")
-            lo, hi = float(spec.get("lower", var.lower)), float(spec.get("upper", var.upper))
+            w = f"{where} [x] {var.name}"
+            spec = _check_keys(xs.get(var.name, {}), {"lower", "upper", "default"}, w)
+            lo = _number(spec.get("lower", var.lower), f"{w}.lower")
+            hi = _number(spec.get("upper", var.upper), f"{w}.upper")
+            if var.name == "Ts" and self.internal_step is not None and "lower" not in spec:
+                lo = max(lo, self.internal_step)  # a shorter Ts would round up to one internal step anyway
+            if not lo < hi:
+                raise ConfigError(f"{w}: lower must be below upper, got [{lo:g}, {hi:g}]")
+            value = _number(spec.get("default", min(max(default, lo), hi)), f"{w}.default")
+            if not lo <= value <= hi:
+                raise ConfigError(f"{w}: default {value:g} is outside its box [{lo:g}, {hi:g}]")
             variables.append(Variable(var.name, lo, hi, integer=var.integer, unit=var.unit, description=var.description))
-            defaults.append(min(max(float(spec.get("default", default)), lo), hi))
+            defaults.append(value)
         self.x_space = Space(tuple(variables))
         self.default_x = np.array(defaults)
         self.default_theta = centre
         self._timing = None
         self._plant = None
+        self._worker = None
+
+    def _vet(self, where: str) -> dict[str, Any]:
+        """Check, before any experiment, everything that would fail every experiment the same way.
+
+        The states and their start values against the model description, and the binary by
+        instantiating it once (a binary that does not load is an FMUError here, with the
+        loader's own words, not a failed experiment per x). Returns what the FMU declares.
+        """
+        from calib.plant import FMUPlant
+        from calib.plant.session import check_exchangeable, close_matches
+
+        plant = FMUPlant(self.plant_config.fmu)
+        try:
+            label = f"{where} [model]"
+            for key, names in (("states", self.state_names), ("state_starts", self.state_starts)):
+                for n in names:
+                    if n not in plant.variables:
+                        raise FMUError(f"{label} {key}: {n!r} is not a variable of {plant.path.name}"
+                                       f"{close_matches(n, plant.variables)}")
+                    check_exchangeable(f"{label} {key}", n, plant.variables[n])
+            for n in self.state_starts:
+                if not plant.variables[n].start_settable:
+                    v = plant.variables[n]
+                    raise FMUError(f"{label} state_starts: {n!r} ({v.causality}, initial {v.initial or 'unset'!r}) "
+                                   "cannot be set before initialisation; name a parameter or a start value")
+            cs = plant.model_description.coSimulation
+            step = getattr(cs, "fixedInternalStepSize", None) if plant.fmi_version == 3 else None
+            return {"step": float(step) if step else None}
+        finally:
+            plant.close()
 
     @property
     def fmu_path(self) -> Path:
@@ -216,6 +335,7 @@ class TomlFamily(BaseFamily):
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_plant"] = None
+        state["_worker"] = None
         state.pop("_model", None)
         return state
 
@@ -255,7 +375,7 @@ class TomlFamily(BaseFamily):
 
             session = self._session().plant.session
             return linearise_fmu(session, start, self.state_names, self.state_starts, self.input_names,
-                                 self.output_names, self.x_op, self.u_op, Ts)
+                                 self.output_names, self.x_op, self.u_op, Ts, internal_step=self.internal_step)
         import casadi as ca
 
         from calib.control.linear import zoh
@@ -282,6 +402,15 @@ class TomlFamily(BaseFamily):
         Ad, Bd = zoh(A, B, Ts)
         return Ad, Bd, C, y0.ravel()[idx_y]
 
+    def sample_time(self, value: float) -> float:
+        """The Ts an x entry means: floored to whole ms, and to whole internal steps of an FMU that
+        declares a fixed one (at least one step), so the linearisation over Ts is the FMU's own."""
+        Ts = max(1, int(math.floor(float(value) * 1000.0 + 1e-6))) / 1000.0
+        h = self.internal_step
+        if h is not None:
+            Ts = max(1, int(math.floor(Ts / h + 1e-6))) * h
+        return Ts
+
     def design(self, x: np.ndarray, theta: np.ndarray):
         from calib.control.mpc import MPCSettings
         from calib.loop import ControllerDesign
@@ -292,7 +421,7 @@ class TomlFamily(BaseFamily):
         i = 1 + ny
         N_p = int(min(max(round(x[i]), 1), 10_000))
         N_u = int(min(max(round(N_p * x[i + 1]), 1), N_p))
-        Ts = max(1, int(math.floor(x[i + 2] * 1000.0 + 1e-6))) / 1000.0
+        Ts = self.sample_time(x[i + 2])
         eps_abs, eps_rel = 10.0 ** x[i + 3], 10.0 ** x[i + 4]
         W_w, W_v = x[i + 5 : i + 5 + nx], x[i + 5 + nx : i + 5 + nx + ny]
         Ad, Bd, C, y_op = self.linear_model(theta, Ts)
@@ -303,19 +432,91 @@ class TomlFamily(BaseFamily):
         return ControllerDesign(Ad=Ad, Bd=Bd, C=C, mpc=mpc, W_w=np.asarray(W_w), W_v=np.asarray(W_v), x0_hat=x0_hat), y_op
 
     def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0):
-        from calib.loop import Reference, run_experiment
-
+        """One closed-loop experiment (an ExperimentResult). Raises ExperimentTimeout when it overruns
+        :meth:`experiment_timeout`, SimulationError 'fmu crashed (signal N, ...)' when the FMU kills
+        its process."""
         x = self.x_space.check(np.asarray(x, float), "x")
         theta = self.theta_space.check(np.asarray(theta, float), "theta", outside="allow")
+        if self.isolated:
+            return self._call("experiment", x, theta, seed)
+        from calib.loop import Reference, run_experiment
+
         design, y_op = self.design(x, theta)
         # Set-points in deviations from the operating point, like the plant outputs the loop sees.
         profiles = [[(t, v - y0) for t, v in p] for p, y0 in zip(self.profiles, y_op)]
         return run_experiment(self.plant(theta, y_op), design, Reference(profiles), self.settings, self.timing, seed)
 
     def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation:
+        if self.isolated:
+            x = self.x_space.check(np.asarray(x, float), "x")
+            theta = self.theta_space.check(np.asarray(theta, float), "theta", outside="allow")
+            return self._call("evaluate", x, theta, seed)
         from calib.problems.cartpole import evaluation_from
 
         return evaluation_from(self.experiment(x, theta, seed))
+
+    # -- the child process that runs experiments -------------------------------------------------
+
+    def experiment_timeout(self) -> float:
+        """Seconds one experiment may take: [experiment] timeout (or the timeout option), else
+        :func:`default_timeout` of T_exp and the FMU's speed, measured once by :meth:`probe`."""
+        if self.timeout is not None:
+            return self.timeout
+        if self._default_timeout is None:
+            rate = self._child().call("probe", timeout=PROBE_TIMEOUT)
+            self._default_timeout = default_timeout(self.settings.T_exp, rate)
+        return self._default_timeout
+
+    def probe(self, seconds: float = 0.5) -> float:
+        """Wall seconds per simulated second of the FMU alone, at the nominal plant, inputs held
+        at u_op (run in the child: a hang or crash here is the first experiment's failure)."""
+        import time
+
+        plant = self.plant(self.default_theta, np.zeros(len(self.output_names)))
+        h = self.internal_step or 1e-3
+        n = max(1, int(round(min(self.settings.T_exp, seconds) / h)))
+        u = np.zeros(len(self.input_names))
+        started = time.perf_counter()
+        plant.reset()
+        for _ in range(n):
+            plant.step(u, h)
+        return (time.perf_counter() - started) / (n * h)
+
+    def warm(self) -> None:
+        """Load what the first experiment needs (the child process calls this before its first call)."""
+        import control  # noqa: F401 - the observer design (seconds of imports)
+        import scipy.signal  # noqa: F401 - the disturbance filter
+
+        import calib.control.mpc  # noqa: F401
+        import calib.loop  # noqa: F401
+        import calib.problems.cartpole  # noqa: F401
+
+        self.timing  # noqa: B018 - reads the timing file once
+        self._session()
+        if self.linearisation == "casadi":
+            import casadi  # noqa: F401
+
+    def _child(self):
+        from calib.plant.isolated import IsolatedWorker
+
+        if self._worker is None:
+            self._worker = IsolatedWorker("calib.problems.toml_family:_isolated_family",
+                                          (str(self.path), self.options), label=self.plant_config.fmu.name)
+        return self._worker
+
+    def _call(self, method: str, *args):
+        timeout = self.experiment_timeout()
+        return self._child().call(method, *args, timeout=timeout)
+
+    def close(self) -> None:
+        """Stop the child process (the next experiment starts a new one)."""
+        if self._worker is not None:
+            self._worker.close()
+
+
+def _isolated_family(path: str, options: dict) -> TomlFamily:
+    """The family as the child process holds it: the same file and options, run in process."""
+    return TomlFamily(path, isolated=False, **options)
 
 
 class _OffsetPlant:
