@@ -25,8 +25,8 @@ def calibrate(
     transform: Annotated[Optional[str], typer.Option(help="What GLIS interpolates: log (log of f above its best) or none (f, as in the paper); default: the model's.")] = None,
     delta: Annotated[Optional[float], typer.Option(help="GLIS exploration weight (default: the model's).")] = None,
     rbf_epsilon: Annotated[Optional[float], typer.Option(help="GLIS RBF shape parameter (default: the model's).")] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Seed of Meta-GLIS's initial design and search (default: the model's).")] = None,
-    experiment_seed: Annotated[int, typer.Option(help="Seed of the experiments' noise (same for every evaluation).")] = 0,
+    seed: Annotated[Optional[int], typer.Option(min=0, help="Seed of Meta-GLIS's initial design and search (default: the model's).")] = None,
+    experiment_seed: Annotated[int, typer.Option(min=0, help="Seed of the experiments' noise (same for every evaluation).")] = 0,
     external: Annotated[bool, typer.Option("--external", help="Start a session for experiments calib does not run (a real machine): `calib ask OUT` gives each point, `calib tell OUT` records its result. Theta is optional.")] = False,
 ) -> None:
     """Calibrate one plant by GLIS in the model's latent space and save every experiment.

@@ -31,7 +31,10 @@ def user_errors(func: F) -> F:
 
 
 def progress_bar(transient: bool = False):
-    """A rich progress bar with done/total, rate and ETA (prints nothing when not a terminal)."""
+    """A rich progress bar with done/total, rate and ETA on a terminal; elsewhere (output to a
+    file or a pipe) a plain line on stderr at most every ``LINE_EVERY`` seconds and at the end."""
+    if not sys.stderr.isatty() and not _force_progress():
+        return LineProgress()
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -50,8 +53,57 @@ def progress_bar(transient: bool = False):
         TextColumn("ETA"),
         TimeRemainingColumn(),
         transient=transient,
-        disable=not sys.stderr.isatty() and not _force_progress(),
     )
+
+
+LINE_EVERY = 15.0
+"""Seconds between the progress lines written when stderr is not a terminal."""
+
+
+class LineProgress:
+    """The part of rich's Progress the commands use, as occasional plain lines on stderr."""
+
+    console = None
+
+    def __init__(self) -> None:
+        self._tasks: dict[int, dict[str, Any]] = {}
+        self._last = 0.0
+
+    def __enter__(self) -> "LineProgress":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for task_id in self._tasks:
+            self._print(task_id)
+
+    def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
+        task_id = len(self._tasks)
+        self._tasks[task_id] = {"description": description, "total": total, "completed": 0, "status": "", **fields,
+                                "printed": None}
+        return task_id
+
+    def reset(self, task_id: int, **fields: Any) -> None:
+        self.update(task_id, **fields)
+
+    def update(self, task_id: int, **fields: Any) -> None:
+        import time
+
+        task = self._tasks[task_id]
+        task.update({k: v for k, v in fields.items() if v is not None})
+        done = task["total"] is not None and task["completed"] >= task["total"]
+        if done or time.monotonic() - self._last >= LINE_EVERY:
+            self._print(task_id)
+
+    def _print(self, task_id: int) -> None:
+        import time
+
+        task = self._tasks[task_id]
+        total = "?" if task["total"] is None else f"{task['total']:g}"
+        line = f"{task['description']}: {task['completed']:g}/{total}  {task.get('status', '')}".rstrip()
+        if line != task["printed"]:
+            typer.echo(line, err=True)
+            task["printed"] = line
+        self._last = time.monotonic()
 
 
 def _force_progress() -> bool:

@@ -32,7 +32,7 @@ def dataset(
     optimizer: Annotated[Optional[str], typer.Option(help="Optimiser per plant: de, glis, cmaes or random (default: de for formula families such as rosenbrock, glis for simulated plants).")] = None,
     budget: Annotated[Optional[int], typer.Option(help="Experiments per plant (default: 10 x dim(x) x keep for de, keep otherwise).")] = None,
     keep: Annotated[Optional[int], typer.Option("-k", "--keep", help="Best distinct points kept per plant.")] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Sweep seed; every plant's seeds derive from it and the plant id.")] = None,
+    seed: Annotated[Optional[int], typer.Option(min=0, help="Sweep seed; every plant's seeds derive from it and the plant id.")] = None,
     workers: Annotated[Optional[int], typer.Option(help="Local worker processes (default: all cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option(help="Run on an existing Dask cluster at this address, e.g. tcp://host:8786.")] = None,
     dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many worker processes.")] = None,
@@ -107,6 +107,12 @@ def dataset(
     )
     for instance, reason in sorted(summary.failed_plants.items()):
         typer.echo(f"  plant {instance} failed: {reason.splitlines()[0] if reason else '?'}", err=True)
+    if summary.total and summary.failed == summary.total:
+        typer.echo(f"error: every plant of the sweep failed; see {out} with `calib dataset info`", err=True)
+        raise typer.Exit(code=1)
+    if summary.evaluations and summary.failed_evaluations == summary.evaluations:
+        typer.echo(f"error: every experiment of the sweep failed; `calib dataset info {out}` lists the reasons", err=True)
+        raise typer.Exit(code=1)
 
 
 @app.command()

@@ -16,7 +16,7 @@ app = typer.Typer(help="Build FMUs from Modelica source and inspect FMUs.", no_a
 @user_errors
 def build(
     source: Annotated[Path, typer.Argument(help="Modelica file (.mo) holding the model.")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="FMU to write; default: fmus/<model>.fmu.")] = None,
+    output: Annotated[Path, typer.Option("-o", "--out", "--output", help="FMU to write; default: fmus/<model>.fmu.")] = None,
     fmi_version: Annotated[int, typer.Option("--fmi-version", help="FMI version of the FMU: 2 or 3.")] = 2,
     model: Annotated[Optional[str], typer.Option("--model", help="Model name inside the file; default: the file's stem.")] = None,
     step: Annotated[float, typer.Option("--step", help="Default internal RK4 step in seconds (parameter rk4_step).")] = 1e-3,
@@ -81,17 +81,20 @@ def inspect(
     if info["capabilities"]:
         caps = ", ".join(f"{k}={_fmt(v)}" for k, v in info["capabilities"].items())
         console.print(Text(f"Co-simulation: {caps}"))
-    if info["default_experiment"]:
-        de = info["default_experiment"]
-        console.print(Text(f"Default experiment: start {_fmt(de['start'])}, stop {_fmt(de['stop'])}, step {_fmt(de['step'])}"))
-    table = Table(title="Variables", show_lines=False)
-    for col in ("name", "causality", "variability", "start", "min", "max", "unit"):
+    de = info["default_experiment"]
+    if de:
+        fields = ", ".join(f"{k} {_fmt(v)}" for k, v in de.items())
+        console.print(Text(f"Default experiment: {fields}"))
+    else:
+        console.print(Text("Default experiment: none declared"))
+    table = Table(title="Variables (arrays: name elements as y[1], y[2], ...)", show_lines=False)
+    for col in ("name", "type", "causality", "variability", "start", "min", "max", "unit"):
         table.add_column(col, no_wrap=True)
     table.add_column("description", overflow="fold", min_width=20)
     for v in info["variables"]:
         if causality and v["causality"] != causality:
             continue
         # Text() keeps odd strings (brackets, markup) literal.
-        table.add_row(*(Text(_fmt(v[c])) for c in ("name", "causality", "variability", "start", "min", "max", "unit",
-                                                   "description")))
+        table.add_row(*(Text(_fmt(v[c])) for c in ("name", "type", "causality", "variability", "start", "min", "max",
+                                                   "unit", "description")))
     console.print(table)

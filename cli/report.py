@@ -12,7 +12,7 @@ from calib_cli.common import user_errors
 @user_errors
 def report(
     run_dir: Annotated[Path, typer.Argument(help="A run directory (dataset, model, calibration, validation, or one holding several).")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="The HTML file to write.")] = Path("report.html"),
+    output: Annotated[Path, typer.Option("--out", "-o", "--output", help="The HTML file to write.")] = Path("report.html"),
     title: Annotated[str | None, typer.Option(help="Page title (default: the run directory's name).")] = None,
 ) -> None:
     """Render the figures, guarantee and provenance of a run into one HTML file that works offline."""

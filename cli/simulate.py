@@ -46,16 +46,22 @@ def _from_file(path: Path | None, what: str):
 @user_errors
 def simulate(
     problem: Annotated[str, typer.Option("--problem", help="Problem family: 'cartpole' or a TOML file of your FMU family.")] = "cartpole",
-    option: Annotated[Optional[list[str]], typer.Option("--problem-option", "-o", help="Family option key=value, e.g. T_exp=10, timing=measured, mpc_model=nominal.")] = None,
+    option: Annotated[Optional[list[str]], typer.Option("--problem-option", "-p", help="Family option key=value (repeatable), e.g. -p T_exp=10 -p timing=measured -p mpc_model=nominal.")] = None,
     x_file: Annotated[Optional[Path], typer.Option("--x-file", help="JSON file with the hyperparameters: a list in vector order or an object name: value.")] = None,
     x_set: Annotated[Optional[list[str]], typer.Option("--x", help="Set one hyperparameter, name=value (repeatable); the rest keep their defaults.")] = None,
     theta_file: Annotated[Optional[Path], typer.Option("--theta-file", help="JSON file with the plant parameters theta.")] = None,
     theta_set: Annotated[Optional[list[str]], typer.Option("--theta", help="Set one plant parameter, name=value (repeatable).")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the measurement noise and the disturbance.")] = 0,
-    out: Annotated[Path, typer.Option("--out", help="Run directory to write.")] = Path("simulation"),
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the measurement noise and the disturbance (>= 0).")] = 0,
+    timeout: Annotated[Optional[float], typer.Option("--timeout", min=0.001, help="Seconds the experiment may take before it is stopped (TOML families; overrides [experiment] timeout).")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Run directory to write.")] = Path("simulation"),
     fmt: Annotated[str, typer.Option("--format", help="Trajectory file format: csv or parquet.")] = "csv",
 ) -> None:
-    """Run one closed-loop experiment and write trajectories, the cost breakdown and an HTML plot."""
+    """Run one closed-loop experiment and write trajectories, the cost breakdown and an HTML plot.
+
+    An experiment that hangs past its timeout, or whose FMU crashes, is reported in one line
+    and exits with status 1 (a bad option or file exits with 2).
+    """
+    from calib.errors import SimulationError
     from calib.simulate import run_simulation
     from calib.problems import parse_options
 
@@ -69,10 +75,20 @@ def simulate(
     theta = _from_file(theta_file, "theta")
     if theta_set:
         theta = {**(theta if isinstance(theta, dict) else {}), **_pairs(theta_set, "--theta")}
-    res = run_simulation(problem, parse_options(option), x=x, theta=theta, seed=seed, out=out, fmt=fmt)
+    options = parse_options(option)
+    if timeout is not None:
+        options["timeout"] = timeout
+    try:
+        res = run_simulation(problem, options, x=x, theta=theta, seed=seed, out=out, fmt=fmt)
+    except SimulationError as exc:
+        typer.echo(f"experiment failed: {exc}", err=True)
+        raise typer.Exit(code=1) from None
     c = res["cost"]
     line = f"J = {c['J']:.4f}  (J_perf {c['J_perf']:.4f}, J_calc {c['J_calc']:.4g}, J_stop {c['J_stop']:.4g})"
     if c["stop_reason"]:
         line += f"  stopped: {c['stop_reason']}: {c['stop_detail']}"
     typer.echo(line)
+    if c.get("internal_step"):
+        typer.echo(f"Ts = {c['Ts'] * 1e3:g} ms: rounded down to a whole number of the FMU's fixed internal step "
+                   f"({c['internal_step'] * 1e3:g} ms)")
     typer.echo(f"wrote {res['trajectories']}, {out / 'cost.json'}, {res['plot']}")

@@ -16,7 +16,7 @@ app = typer.Typer(help="The deterministic compute-time model of the MPC case stu
 @user_errors
 def calibrate(
     configs: Annotated[int, typer.Option("--configs", help="Number of MPC configurations to time (the good one plus random ones).")] = 12,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random configurations and of the noise.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the random configurations and of the noise.")] = 0,
     t_exp: Annotated[float, typer.Option("--t-exp", help="Length of each timed experiment, s.")] = 4.0,
     path: Annotated[Optional[Path], typer.Option("--path", help="Where to store the constants; default $CALIB_TIMING_FILE or ~/.config/calib/timing.json.")] = None,
 ) -> None:

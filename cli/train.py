@@ -27,7 +27,7 @@ def train(
     min_weight: Annotated[Optional[float], typer.Option(help="Leave out points whose weight lambda^rank is below this. Default 1e-4.")] = None,
     restarts: Annotated[Optional[int], typer.Option(help="Short independent starts; the best one is trained on. Default 4 (1: a single start).")] = None,
     threads: Annotated[Optional[int], typer.Option(help="Torch CPU threads while training. Default 1 (fastest for these small batches); 0: torch's default.")] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the weights, the instance split and the batch order.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the weights, the instance split and the batch order.")] = 0,
     calibration: Annotated[Optional[list[str]], typer.Option("--calibration", help="Meta-GLIS setting stored with the model, key=value (repeatable): budget, n_initial, initial, delta, rbf_epsilon, transform, log_offset, seed. calib calibrate and calib validate use them by default.")] = None,
 ) -> None:
     """Train an embedding (autoencoder, linear decoder or PCA) on the best points of a meta-dataset."""

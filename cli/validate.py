@@ -19,7 +19,7 @@ def validate(
     model_dir: Annotated[Path, typer.Argument(help="Model directory written by `calib train`.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Validation run directory (re-run the same command to resume).")],
     plants: Annotated[int, typer.Option("--plants", "-m", help="Number m of new validation plants drawn from p(theta) (the bound at alpha 0.1, delta 0.05 needs m >= 185).")] = PLANTS,
-    seed: Annotated[int, typer.Option(help="Seed of the validation plants; must differ from the training sweep's seed.")] = SEED,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the validation plants; must differ from the training sweep's seed.")] = SEED,
     alpha: Annotated[float, typer.Option(help="The guarantee holds with probability 1 - alpha per new plant.")] = ALPHA,
     delta: Annotated[float, typer.Option(help="...and with confidence 1 - delta over the validation set.")] = DELTA,
     budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for Meta-GLIS and the meta-learning baselines (default: the model's Meta-GLIS budget).")] = None,

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from calib_cli.main import app
 
 runner = CliRunner()
-FAST = ["-o", "T_exp=1.0", "-o", "c0=5e-5", "-o", "c_it=3e-8"]
+FAST = ["-p", "T_exp=1.0", "-p", "c0=5e-5", "-p", "c_it=3e-8"]
 
 
 def test_simulate_writes_run_directory(tmp_path):

@@ -21,12 +21,11 @@ def describe_fmu(path: str | os.PathLike) -> dict[str, Any]:
     cs = md.coSimulation
     caps = {}
     if cs is not None:
-        for attr in ("modelIdentifier", "canHandleVariableCommunicationStepSize", "fixedInternalStepSize",
-                     "canInterpolateInputs", "maxOutputDerivativeOrder", "canGetAndSetFMUstate",
-                     "canSerializeFMUstate", "canBeInstantiatedOnlyOncePerProcess", "hasEventMode",
-                     "providesIntermediateUpdate", "mightReturnEarlyFromDoStep"):
-            if hasattr(cs, attr):
-                caps[attr] = getattr(cs, attr)
+        # FMPy's CoSimulation class carries the attributes of every FMI version: show this one's.
+        for attr in _CAPABILITIES + (_CAPABILITIES_3 if md.fmiVersion.startswith("3") else _CAPABILITIES_2):
+            value = getattr(cs, attr, None)
+            if value is not None:
+                caps[attr] = value
     de = md.defaultExperiment
     return {
         "path": str(path),
@@ -39,13 +38,34 @@ def describe_fmu(path: str | os.PathLike) -> dict[str, Any]:
         "model_exchange": md.modelExchange is not None,
         "capabilities": caps,
         "platforms": platforms,
-        "default_experiment": (
-            {"start": de.startTime, "stop": de.stopTime, "step": de.stepSize, "tolerance": de.tolerance}
-            if de is not None else {}
-        ),
+        "default_experiment": _default_experiment(de),
         "provenance": fmu_provenance(path),
-        "variables": [vars_row(v) for v in _variables(md).values()],
+        # Array elements (y[1], ...) are names calib accepts; the listing shows each array once.
+        "variables": [vars_row(v) for v in _variables(md).values() if not v.array],
     }
+
+
+_CAPABILITIES = ("modelIdentifier", "canHandleVariableCommunicationStepSize", "canInterpolateInputs",
+                 "maxOutputDerivativeOrder", "canGetAndSetFMUstate", "canBeInstantiatedOnlyOncePerProcess")
+_CAPABILITIES_2 = ("canRunAsynchronuously", "canSerializeFMUstate", "canNotUseMemoryManagementFunctions")
+_CAPABILITIES_3 = ("fixedInternalStepSize", "canSerializeFMUstate", "hasEventMode", "providesIntermediateUpdate",
+                   "mightReturnEarlyFromDoStep", "canReturnEarlyAfterIntermediateUpdate",
+                   "recommendedIntermediateInputSmoothness")
+
+
+def _default_experiment(de) -> dict[str, float]:
+    """The DefaultExperiment's declared fields as numbers (absent fields left out)."""
+    if de is None:
+        return {}
+    out = {}
+    for key, attr in (("start", "startTime"), ("stop", "stopTime"), ("step", "stepSize"), ("tolerance", "tolerance")):
+        value = getattr(de, attr, None)
+        if value is not None and value != "":
+            try:
+                out[key] = float(value)
+            except (TypeError, ValueError):
+                pass
+    return out
 
 
 def vars_row(v) -> dict[str, Any]:
@@ -53,11 +73,12 @@ def vars_row(v) -> dict[str, Any]:
         "name": v.name,
         "causality": v.causality,
         "variability": v.variability,
-        "start": v.start,
+        "start": " ".join(f"{s:g}" for s in v.starts) if v.starts else v.start,
         "min": v.min,
         "max": v.max,
         "unit": v.unit,
         "description": v.description,
-        "type": v.type,
+        "type": v.type_label,
+        "dimensions": list(v.shape),
         "value_reference": v.value_reference,
     }

@@ -66,6 +66,8 @@ class VariableInfo:
     """Name of the array an element belongs to."""
     derivative_of: str = ""
     """The state this variable is the time derivative of ('' if none)."""
+    starts: tuple[float, ...] = ()
+    """Start values of an array's elements, when the model description gives them."""
 
     @property
     def is_real(self) -> bool:
@@ -135,12 +137,16 @@ def _variables(model_description) -> dict[str, VariableInfo]:
             shape=shape,
             derivative_of=getattr(derivative, "name", "") or "",
         )
-        out[v.name] = info
         if shape:
-            starts = _starts(v.start, int(np.prod(shape)))
+            size = int(np.prod(shape))
+            starts = _starts(v.start, size) if v.start is not None else ()
+            info = replace(info, starts=starts)
+            out[v.name] = info
             for k, element in enumerate(_element_names(v.name, shape)):
                 out.setdefault(element, replace(info, name=element, shape=(), element=k, array=v.name,
-                                                start=starts[k]))
+                                                start=starts[k] if starts else None, starts=()))
+        else:
+            out[v.name] = info
     return out
 
 
@@ -367,7 +373,7 @@ class FMUPlant:
         self._messages: deque[str] = deque(maxlen=20)
         self._log_token = next(_TOKENS)
         self._set_cache: dict = {}
-        self._array_starts = {v.value_reference: np.array([e.start for e in self.variables.values() if e.array == v.name])
+        self._array_starts = {v.value_reference: np.array(v.starts or [0.0] * int(np.prod(v.shape)), dtype=float)
                               for v in self.variables.values() if v.is_array}
         self._array_values = {vr: s.copy() for vr, s in self._array_starts.items()}
         self._fmu = None

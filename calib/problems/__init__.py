@@ -16,7 +16,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from calib.errors import ConfigError
+from calib.errors import CalibError, ConfigError
 from calib.problems.base import CRASH_VALUE, BaseFamily, DeclaredFamily, Evaluation, Family
 
 BUILTINS: dict[str, str] = {
@@ -52,7 +52,13 @@ def _call_factory(factory: Callable[..., Any], options: Mapping[str, Any], label
             raise ConfigError(
                 f"unknown option(s) {unknown} for problem {label!r}; it accepts {sorted(sig.parameters)}"
             )
-    family = factory(**options)
+    try:
+        family = factory(**options)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, CalibError):
+            raise
+        # e.g. T_exp=abc reaching float(): the option's value is the user's to fix, in one line.
+        raise ConfigError(f"problem {label!r} rejected its options {dict(options)}: {exc}") from exc
     if isinstance(family, BaseFamily):
         return family
     # A user's object: the one place its capabilities are read, into the declared protocol.

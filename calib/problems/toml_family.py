@@ -444,7 +444,11 @@ class TomlFamily(BaseFamily):
         design, y_op = self.design(x, theta)
         # Set-points in deviations from the operating point, like the plant outputs the loop sees.
         profiles = [[(t, v - y0) for t, v in p] for p, y0 in zip(self.profiles, y_op)]
-        return run_experiment(self.plant(theta, y_op), design, Reference(profiles), self.settings, self.timing, seed)
+        result = run_experiment(self.plant(theta, y_op), design, Reference(profiles), self.settings, self.timing, seed)
+        result.cost["Ts"] = design.mpc.Ts
+        if self.internal_step is not None:
+            result.cost["internal_step"] = self.internal_step
+        return result
 
     def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation:
         if self.isolated:

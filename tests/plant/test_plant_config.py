@@ -64,7 +64,6 @@ def test_relative_fmu_path_is_relative_to_the_toml(tmp_path, heater_fmu):
     "body, error, message",
     [
         ('inputs = ["F"]\noutputs = ["p"]\ncolour = "red"\n', ConfigError, r"unknown key\(s\) \['colour'\]"),
-        ('outputs = ["p"]\n', ConfigError, r"missing 'inputs'"),
         ('inputs = ["F"]\noutputs = []\n', ConfigError, r"'outputs' must name at least one variable"),
         ('inputs = ["F"]\noutputs = ["p"]\n[plant.theta]\nM = { lower = 2.0, upper = 1.0 }\n', ConfigError,
          r"lower must be below upper"),
@@ -117,3 +116,9 @@ def test_unchecked_config_round_trips_to_dict(tmp_path):
     assert config.to_dict()["theta"] == {"k": {"lower": 0.0, "upper": 1.0, "distribution": "uniform"}}
     with pytest.raises(FMUError, match="FMU file not found"):
         config.checked()
+
+
+def test_a_plant_without_inputs_is_a_valid_plant(tmp_path, cartpole_fmu):
+    # Objectives that tune parameters drive no input; the MPC family refuses such a plant itself.
+    config = PlantConfig.from_toml(_toml(tmp_path, cartpole_fmu, 'outputs = ["p"]\n'))
+    assert config.inputs == () and config.outputs == ("p",)
