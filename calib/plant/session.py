@@ -451,7 +451,8 @@ class FMUPlant:
         """The loader's own words ('file too short', 'undefined symbol: ...'), without temp paths."""
         inner = exc.__context__ if isinstance(exc.__context__, OSError) else exc
         text = str(inner) or type(inner).__name__
-        return text.replace(self._unzipdir + os.sep, "").replace(self._unzipdir, "")
+        folder = str(self._unzipdir)
+        return text.replace(folder + os.sep, "").replace(folder, "")
 
     def _bind_fast_path(self) -> None:
         # Fresh function pointers (dll[name] is not cached) so FMPy's own argtypes stay untouched.
