@@ -72,9 +72,10 @@ class LineProgress:
     def __enter__(self) -> "LineProgress":
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        for task_id in self._tasks:
-            self._print(task_id)
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        if exc_type is None:  # an error is the command's one line, without a progress line before it
+            for task_id in self._tasks:
+                self._print(task_id)
 
     def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
         task_id = len(self._tasks)

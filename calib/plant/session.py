@@ -250,6 +250,17 @@ def file_sha256(path: str | os.PathLike) -> str:
 _EXTRACTED: dict[tuple[str, int, int], str] = {}
 
 
+def _check_entries(path: Path) -> None:
+    """Refuse archive entries that could land outside the extraction folder or mean another path
+    on another system (absolute, a drive letter, backslashes), before anything is extracted."""
+    with zipfile.ZipFile(path) as zf:
+        for name in zf.namelist():
+            if name.startswith("/") or (len(name) > 1 and name[1] == ":"):
+                raise FMUError(f"{path}: the archive entry {name!r} has an absolute path; an FMU holds relative paths only")
+            if "\\" in name:
+                raise FMUError(f"{path}: the archive entry {name!r} contains a backslash; FMU paths use forward slashes")
+
+
 def _remove_extracted(folder: str, pid: int) -> None:
     if os.getpid() == pid:  # a forked child must not delete its parent's folder
         shutil.rmtree(folder, ignore_errors=True)
@@ -264,7 +275,13 @@ def _extract(path: Path) -> str:
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     folder = _EXTRACTED.get(key, "")
     if not folder or not os.path.isdir(folder):
-        folder = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="calib-fmu-"))
+        _check_entries(path)
+        target = tempfile.mkdtemp(prefix="calib-fmu-")
+        try:
+            folder = extract(str(path), unzipdir=target)
+        except Exception as exc:  # FMPy raises a bare Exception for entries it will not extract
+            shutil.rmtree(target, ignore_errors=True)  # no empty extraction folder left behind
+            raise FMUError(f"{path}: cannot extract the FMU: {str(exc).splitlines()[0] if str(exc) else exc!r}") from exc
         _EXTRACTED[key] = folder
         # Not atexit: a pool's worker processes leave through os._exit, which skips it (every
         # sweep left one folder per worker behind). multiprocessing runs its finalizers at the
