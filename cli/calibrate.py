@@ -15,7 +15,7 @@ def calibrate(
     model_dir: Annotated[Path, typer.Argument(help="Model directory written by `calib train`.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="New directory for the history, best point and manifest (an existing calibration is never overwritten).")],
     problem: Annotated[Optional[str], typer.Option(help="Problem family; defaults to the one the model was trained on.")] = None,
-    problem_option: Annotated[Optional[list[str]], typer.Option("--problem-option", help="Family option key=value (repeatable).")] = None,
+    problem_option: Annotated[Optional[list[str]], typer.Option("--problem-option", "-p", help="Family option key=value (repeatable).")] = None,
     theta: Annotated[Optional[list[str]], typer.Option("--theta", help="Plant parameter name=value (repeatable); unnamed ones sit at the centre of the box.")] = None,
     theta_vector: Annotated[Optional[str], typer.Option(help="The whole theta vector as comma-separated numbers, in the family's order.")] = None,
     budget: Annotated[Optional[int], typer.Option(help="Number of experiments on the plant (default: the model's).")] = None,

@@ -25,7 +25,7 @@ app = typer.Typer(
 def dataset(
     ctx: typer.Context,
     problem: Annotated[Optional[str], typer.Option(help="Problem family: rosenbrock, cartpole, a TOML file or package.module:factory.")] = None,
-    problem_option: Annotated[Optional[list[str]], typer.Option("--problem-option", help="Family option key=value (repeatable), e.g. n=20 or T_exp=40.")] = None,
+    problem_option: Annotated[Optional[list[str]], typer.Option("--problem-option", "-p", help="Family option key=value (repeatable), e.g. -p n=20 or -p T_exp=40.")] = None,
     plants: Annotated[Optional[int], typer.Option("-n", "--plants", help="Number of plants (instances) in the sweep.")] = None,
     plan: Annotated[Optional[str], typer.Option(help="How plants are chosen: random, lhs (Latin hypercube), grid, or table (--plan-file).")] = None,
     plan_file: Annotated[Optional[Path], typer.Option(help="CSV or Parquet file of theta rows, for --plan table.")] = None,

@@ -250,7 +250,7 @@ def run_sweep(
                 store.record_plant(outcome, attempts)
                 state.done += 1
                 state.evaluations += outcome.evaluations
-                failed_evaluations += outcome.failed_evaluations if outcome.status == "ok" else 0
+                failed_evaluations += outcome.failed_evaluations  # as `dataset info` counts them
                 if outcome.status != "ok":
                     state.failed += 1
                     failed_plants[task.instance] = outcome.reason
