@@ -22,6 +22,8 @@ Example (every section but ``[plant]`` is optional; ``inf`` is a TOML float)::
     u_op = [0.0]
     mpc_model = "true"                       # or "nominal": the MPC uses nominal_theta
     nominal_theta = { R = 1.0, J = 0.01 }    # default: centre of the box
+    internal_step = 0.001                    # the FMU's fixed step (default: FMI 3 fixedInternalStepSize);
+                                             # Ts is rounded down to whole steps of it
 
     [controller]
     u_max = [12.0]
@@ -35,6 +37,7 @@ Example (every section but ``[plant]`` is optional; ``inf`` is a TOML float)::
     perf_weights = [1.0, 0.0]                # J_perf = sum w_i mean |r_i - y_i|
     noise_std = [0.1, 0.01]
     disturbance_std = 0.0
+    timeout = 60.0                           # s per experiment (default: from T_exp and the FMU's speed)
 
     [reference]                              # piecewise-linear (t, value) per output; default 0
     omega = [[0, 0], [1, 50], [5, 50]]
@@ -45,7 +48,13 @@ Example (every section but ``[plant]`` is optional; ``inf`` is a TOML float)::
 The hyperparameters, in vector order: Q_du, q_y_<output>..., N_p, N_u_fraction, Ts,
 log10_eps_abs, log10_eps_rel, W_w_<state>..., W_v_<output>... (REFERENCE.md section 3 made
 generic). Options passed to :func:`family_from_toml` override the experiment and timing settings
-(T_exp, timing, kappa, c0, c_it, timing_file, clock, osqp, mpc_model).
+(T_exp, timing, kappa, c0, c_it, timing_file, clock, osqp, mpc_model, timeout).
+
+Everything that would fail every experiment the same way is checked when the family is built
+(names, types and dimensions against the model description, the binary by instantiating it once),
+so a sweep refuses a bad file before it spends an experiment. Experiments run in a child process
+(:mod:`calib.plant.isolated`), so a hanging FMU is an ExperimentTimeout and a crashing one a
+SimulationError "fmu crashed (signal N, ...)", one failed experiment each.
 """
 
 from __future__ import annotations

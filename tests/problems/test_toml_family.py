@@ -66,3 +66,15 @@ def test_bad_toml_is_one_clear_error(tmp_path):
         family_from_toml(bad)
     with pytest.raises(ConfigError, match="unknown option"):
         family_from_toml(DATA / "dcmotor_speed.toml", horizon=3)
+
+
+def test_the_readme_example_is_a_working_family(tmp_path):
+    # Every key the README's "Your own FMU" section shows, as one file that builds and runs.
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    start = readme.index('```toml\nname = "dcmotor-speed"') + len("```toml\n")
+    text = readme[start : readme.index("```", start)]
+    path = tmp_path / "readme.toml"
+    path.write_text(text.replace('"fmus/DCMotor.fmu"', f'"{DATA.parents[1] / "fmus" / "DCMotor.fmu"}"'))
+    fam = family_from_toml(path, **TIMING)
+    assert fam.internal_step == 0.001 and fam.timeout == 60.0 and dict(fam.plant_config.parameters) == {"La": 0.5}
+    assert fam.evaluate(fam.default_x, fam.default_theta).ok
