@@ -66,8 +66,11 @@ class LineProgress:
     console = None
 
     def __init__(self) -> None:
+        import time
+
         self._tasks: dict[int, dict[str, Any]] = {}
-        self._last = 0.0
+        # The first line after LINE_EVERY seconds: a command that fails early prints only its error.
+        self._last = time.monotonic()
 
     def __enter__(self) -> "LineProgress":
         return self
@@ -91,8 +94,7 @@ class LineProgress:
 
         task = self._tasks[task_id]
         task.update({k: v for k, v in fields.items() if v is not None})
-        done = task["total"] is not None and task["completed"] >= task["total"]
-        if done or time.monotonic() - self._last >= LINE_EVERY:
+        if time.monotonic() - self._last >= LINE_EVERY:
             self._print(task_id)
 
     def _print(self, task_id: int) -> None:

@@ -72,7 +72,7 @@ from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation
 from calib.space import Space, Variable
 
 # "sweep" belongs to `calib dataset` (calib.dataset.sweep_section), which reads it from the same file.
-_TOP = {"name", "plant", "model", "controller", "experiment", "reference", "x", "sweep"}
+_TOP = {"name", "objective", "plant", "model", "controller", "experiment", "reference", "x", "sweep"}
 _MODEL = {"states", "state_starts", "linearisation", "casadi", "x_op", "u_op", "mpc_model", "nominal_theta",
           "internal_step"}
 _CONTROLLER = {"u_max", "du_rate", "y_max", "slack_weight"}
@@ -181,6 +181,10 @@ class TomlFamily(BaseFamily):
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{self.path}: invalid TOML: {exc}") from exc
         _check_keys(data, _TOP, str(self.path))
+        from calib.problems.toml_objectives import objective_kind
+
+        if objective_kind(data, str(self.path)) != "mpc":
+            raise ConfigError(f"{self.path}: [objective] kind is not 'mpc'; build it with family_from_toml")
         if "plant" not in data:
             raise ConfigError(f"{self.path}: no [plant] section")
         where = str(self.path)
@@ -551,9 +555,18 @@ class _OffsetPlant:
         return self.plant.step(self.u_op + u, dt) - self.y_op
 
 
-def family_from_toml(path: str | Path, **options: Any) -> TomlFamily:
-    """The family described by a TOML file (see the module docstring for the format)."""
+def family_from_toml(path: str | Path, **options: Any):
+    """The family described by a TOML file: the MPC family (see the module docstring), or with
+    ``[objective] kind = "tracking"`` or ``"fit"`` a :class:`~calib.problems.toml_objectives.ParameterFamily`."""
+    from calib.problems.toml_objectives import ParameterFamily, objective_kind
+
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"problem file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+    if objective_kind(data, str(path)) != "mpc":
+        return ParameterFamily(path, **options)
     return TomlFamily(path, **options)
