@@ -332,6 +332,35 @@ class ParameterFamily(BaseFamily):
             return self._evaluate_here(x, theta)
         return self._child().call("_evaluate_here", x, theta, timeout=self.experiment_timeout())
 
+    def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0):
+        """One run as an ExperimentResult, for ``calib simulate`` (trajectories, cost, plot)."""
+        x = self.x_space.check(np.asarray(x, float), "x")
+        theta = self.theta_space.check(np.asarray(theta, float), "theta")
+        if self.isolated:
+            return self._child().call("_experiment_here", x, theta, timeout=self.experiment_timeout())
+        return self._experiment_here(x, theta)
+
+    def _experiment_here(self, x: np.ndarray, theta: np.ndarray):
+        from calib.loop import ExperimentResult
+
+        run = self.run(x, theta)
+        ev = self.score(run)
+        n, nu = len(run["time"]), len(self.input_names)
+        if run["ref"] is not None:
+            ref = run["ref"]
+        else:  # fit: the measurement is what the outputs are held against
+            times = self.data["time"] - self.data["time"][0]
+            ref = self.data["y"][np.clip(np.searchsorted(times, run["time"] - 1e-12), 0, len(times) - 1)]
+        cost = {"J": ev.value, "J_perf": ev.info.get("J_track", ev.value), "J_calc": 0.0,
+                "J_stop": ev.info.get("J_stop", 0.0), "stop_reason": "output_limit" if run["stopped"] else "",
+                "stop_detail": run["stopped"], "stop_time": float(run["time"][-1]), "objective": self.kind,
+                **{k: v for k, v in ev.info.items() if k.startswith("nrmse_") or k == "J_effort"}}
+        return ExperimentResult(
+            cost=cost, time=run["time"], y=run["y"], y_true=run["y"], ref=ref, u=run["u"].reshape(n, nu),
+            d=np.zeros((n, nu)), x_hat=np.zeros((n, 0)), iterations=np.zeros(n, dtype=np.int64),
+            compute_time=np.zeros(n), status=["not run"] * n, info={"n_steps": n - 1, "step": self.step},
+        )
+
     def probe(self, seconds: float = 0.5) -> float:
         """Wall seconds per simulated second of the FMU at the default x and theta."""
         import time

@@ -1,7 +1,7 @@
 model PIMotor "DC motor under a PI speed controller inside the model: the gains are the knobs"
   parameter Real R(unit = "Ohm") = 1.0 "Armature resistance";
-  parameter Real La(unit = "H") = 0.5 "Armature inductance";
-  parameter Real K(unit = "N.m/A") = 0.05 "Torque and back-EMF constant";
+  parameter Real La(unit = "H") = 0.05 "Armature inductance";
+  parameter Real K(unit = "N.m/A") = 0.1 "Torque and back-EMF constant";
   parameter Real J(unit = "kg.m2") = 0.01 "Rotor and load inertia";
   parameter Real bm(unit = "N.m.s/rad") = 0.01 "Viscous friction of the shaft";
   parameter Real omega_ref(unit = "rad/s") = 10 "Speed set-point";

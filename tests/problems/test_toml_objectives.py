@@ -32,7 +32,7 @@ def test_fit_scores_the_true_parameters_near_the_noise_floor():
 def test_tracking_tunes_gains_of_a_plant_without_inputs_and_stops_unstable_runs(tmp_path):
     fam = family_from_toml(TRACKING)
     assert fam.input_names == () and fam.x_space.names == ["Kp", "Ki"] and fam.effort_names == ("V",)
-    good, slow = fam.evaluate(np.array([2.0, 10.0]), fam.default_theta), fam.evaluate(np.array([0.05, 0.0]), fam.default_theta)
+    good, slow = fam.evaluate(np.array([5.0, 10.0]), fam.default_theta), fam.evaluate(np.array([0.05, 0.0]), fam.default_theta)
     assert good.ok and slow.ok and good.value < slow.value and good.info["J_stop"] == 0.0
     tight = tmp_path / "tight.toml"
     tight.write_text(TRACKING.read_text().replace("y_limits = [30.0]", "y_limits = [5.0]")
@@ -77,3 +77,12 @@ def test_each_example_runs_the_whole_pipeline(tmp_path, toml, theta):
        "--glis-budget", "5", "--reference-budget", "20", "--workers", "1", "-o", tmp_path / "val")
     ok("report", tmp_path / "val", "-o", tmp_path / "report.html")
     assert (tmp_path / "report.html").stat().st_size > 10_000
+
+
+def test_simulate_runs_a_tracking_family_without_inputs(tmp_path):
+    res = CliRunner().invoke(app, ["simulate", "--problem", str(TRACKING), "--x", "Kp=5", "--x", "Ki=10", "-o", str(tmp_path / "s")])
+    assert res.exit_code == 0, res.output
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "s" / "trajectories.csv")
+    assert len(table) == 601 and abs(table["omega"].iloc[-1] - 10.0) < 0.5 and (table["omega_ref"] == 10.0).all()
