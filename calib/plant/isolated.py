@@ -103,7 +103,11 @@ class IsolatedWorker:
         )
         self._finalizer = weakref.finalize(self, _stop, self._proc, self._tmp)
         _send(self._proc.stdin.fileno(), (self.factory, self.args))
-        ready = self._reply(time.monotonic() + STARTUP_TIMEOUT, STARTUP_TIMEOUT, "starting")
+        try:
+            ready = self._reply(time.monotonic() + STARTUP_TIMEOUT, STARTUP_TIMEOUT, "starting")
+        except (KeyboardInterrupt, SystemExit, MemoryError):
+            self._kill()  # an unread "ready" would answer the next call
+            raise
         if ready != "ready":  # pragma: no cover - the protocol's first reply
             raise SimulationError(f"the experiment process of {self.label} did not start: {ready!r}", fmu=self.label)
 
@@ -141,7 +145,12 @@ class IsolatedWorker:
             _send(proc.stdin.fileno(), (method, args, kwargs))
         except (BrokenPipeError, OSError):
             pass  # the child died at start-up; its exit status says why below
-        return self._reply(deadline, timeout, "running")
+        try:
+            return self._reply(deadline, timeout, "running")
+        except (KeyboardInterrupt, SystemExit, MemoryError):
+            # Interrupted while the child works: its reply would answer the next call. Stop it.
+            self._kill()
+            raise
 
     def _reply(self, deadline: float | None, timeout: float | None, doing: str) -> Any:
         fd = self._proc.stdout.fileno()
