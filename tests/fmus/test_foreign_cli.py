@@ -140,13 +140,13 @@ def test_dataset_exits_non_zero_when_every_plant_failed(tmp_path, monkeypatch):
     import os
     from pathlib import Path
 
-    faulty = Path(__file__).resolve().parents[1] / "dataset"  # faulty_family: mode 2 raises a bug
+    faulty = Path(__file__).resolve().parents[1] / "dataset"  # faulty_family: mode 1 kills its worker
     monkeypatch.syspath_prepend(str(faulty))
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(faulty), os.environ.get("PYTHONPATH", "")]))
     plan = tmp_path / "plan.csv"
-    plan.write_text("mode,a\n2,0.1\n2,0.2\n")
+    plan.write_text("mode,a\n1,0.1\n1,0.2\n")
     res = runner.invoke(app, ["dataset", "--problem", "faulty_family:make", "--plan", "table", "--plan-file", str(plan),
-                              "--optimizer", "random", "--budget", "3", "-k", "2", "--workers", "1",
-                              "-o", str(tmp_path / "ds")])
+                              "--optimizer", "random", "--budget", "3", "-k", "2", "--workers", "2",
+                              "--retries", "0", "-o", str(tmp_path / "ds")])
     assert res.exit_code == 1, res.output
     assert "2/2 plants" in res.output and ", 2 failed;" in res.output and "every plant of the sweep failed" in res.output
