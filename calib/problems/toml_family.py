@@ -68,6 +68,14 @@ from typing import Any
 import numpy as np
 
 from calib.errors import ConfigError, FMUError
+from calib.problems.toml_common import (  # noqa: F401 - PROBE_TIMEOUT, default_timeout: public here too
+    PROBE_TIMEOUT,
+    _check_keys,
+    _name_list,
+    _number,
+    _profile,
+    default_timeout,
+)
 from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation
 from calib.space import Space, Variable
 
@@ -81,63 +89,6 @@ _OPTIONS = {"T_exp", "timing", "kappa", "c0", "c_it", "timing_file", "clock", "o
             "timeout"}
 _NUMBER_OPTIONS = ("T_exp", "kappa", "c0", "c_it", "timeout")
 
-PROBE_TIMEOUT = 30.0
-"""Seconds the speed probe of an FMU (the first call of a family without a set timeout) may take."""
-
-
-def default_timeout(T_exp: float, seconds_per_second: float) -> float:
-    """Timeout of one experiment: 30 s plus 20 times what T_exp seconds take, the FMU alone taking
-    ``seconds_per_second`` (measured) and the controller at most one more second per second
-    (a slower step stops the experiment as too slow to compute)."""
-    return 30.0 + 20.0 * T_exp * (1.0 + max(0.0, seconds_per_second))
-
-
-def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where} must be a table")
-    unknown = set(table) - allowed
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-    return table
-
-
-def _number(value, what: str) -> float:
-    """A finite number from a TOML value or an option string ("abc" is a one-line error)."""
-    if isinstance(value, bool):
-        raise ConfigError(f"{what} must be a number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ConfigError(f"{what} must be a finite number, got {value!r}")
-    return number
-
-
-def _name_list(value, where: str) -> list[str]:
-    if isinstance(value, str):
-        value = [value]
-    if not isinstance(value, (list, tuple)) or not all(isinstance(n, str) and n for n in value):
-        raise ConfigError(f"{where} must be a list of FMU variable names, got {value!r}")
-    return list(value)
-
-
-def _profile(value, where: str) -> list[tuple[float, float]]:
-    """A reference as (time, value) breakpoints with non-decreasing times."""
-    example = "e.g. [[0, 0], [1, 50]]"
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return [(0.0, float(value))]  # a constant set-point
-    if not isinstance(value, (list, tuple)) or not value:
-        raise ConfigError(f"{where} must be a list of [time, value] pairs ({example}) or one number, got {value!r}")
-    points = []
-    for item in value:
-        if not isinstance(item, (list, tuple)) or len(item) != 2:
-            raise ConfigError(f"{where} must be a list of [time, value] pairs ({example}); {item!r} is not a pair")
-        t, v = (_number(item[0], f"{where}: a time"), _number(item[1], f"{where}: a value"))
-        if points and t < points[-1][0]:
-            raise ConfigError(f"{where}: times must not decrease, got {points[-1][0]:g} then {t:g}")
-        points.append((t, v))
-    return points
 
 
 def _x_variables(outputs, states) -> list[tuple[Variable, float]]:

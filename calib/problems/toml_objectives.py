@@ -55,7 +55,7 @@ import numpy as np
 
 from calib.errors import ConfigError, FMUError, SimulationError
 from calib.problems.base import BaseFamily, Evaluation
-from calib.problems.toml_family import PROBE_TIMEOUT, _check_keys, _name_list, _number, _profile, default_timeout
+from calib.problems.toml_common import PROBE_TIMEOUT, _check_keys, _name_list, _number, _profile, default_timeout
 from calib.space import Space, Variable
 
 KINDS = ("mpc", "tracking", "fit")
