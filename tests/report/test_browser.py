@@ -44,3 +44,20 @@ def test_hostile_variable_names_show_as_text(tmp_path, runs, chromium):
     page = chromium.open_report(html, "report-escaping.png")
     chromium.check_page(page, html)  # an executed onerror or script would log a console error
     assert evil in page.svg_text
+
+
+def test_a_calibration_session_in_chromium(rosen_run, tmp_path, chromium):
+    from typer.testing import CliRunner
+
+    from calib_cli.main import app
+
+    run, html = tmp_path / "session", tmp_path / "session.html"
+    invoke = lambda *a: CliRunner().invoke(app, [str(v) for v in a])  # noqa: E731
+    assert invoke("calibrate", rosen_run["pca"], "-o", run, "--external", "--budget", 5, "--n-initial", 2).exit_code == 0
+    for cost in (3.0, 2.0, 2.5):
+        assert invoke("ask", run).exit_code == 0
+        assert invoke("tell", run, "--cost", cost).exit_code == 0
+    assert invoke("report", run, "-o", html).exit_code == 0
+    page = chromium.open_report(html, "report-session.png")
+    chromium.check_page(page, html)
+    assert "Calibration session" in page.text and "Best hyperparameters so far (trial 1, J = 2)" in page.text
