@@ -17,7 +17,7 @@ import pandas as pd
 
 from calib.bounds import performance_gap
 from calib.errors import ConfigError
-from calib.manifest import write_json, write_manifest
+from calib.manifest import DirLock, write_json, write_manifest
 
 if TYPE_CHECKING:
     from calib.calibrate import MetaGLISSettings
@@ -214,14 +214,19 @@ def run_protocol(
     """Run (or resume) a whole benchmark protocol into ``out``; returns the results table.
 
     ``scheduler``/``dask_workers`` send the meta-dataset sweep and the validations (every plant
-    of every stage) to a Dask cluster; the embeddings train in this process.
+    of every stage) to a Dask cluster; the embeddings train in this process. A second benchmark
+    into the same directory is refused while this one runs.
     """
+    out = Path(out)
+    with DirLock(out, "benchmark"):
+        return _run_protocol(protocol, out, workers, scheduler, dask_workers, log)
+
+
+def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | None, dask_workers: int | None,
+                  log: Callable[[str], None]) -> dict[str, Any]:
     from calib.dataset import SweepSettings, run_sweep
     from calib.validate import validate
 
-    p = protocol
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, "benchmark", settings=_jsonable(asdict(p)), seeds={"train": p.seed}, problem=dict(p.problem))
     log(f"[1/4] meta-dataset: {p.train_plants} plants x {p.train_budget} experiments ({p.train_optimizer}), keep {p.keep}")
     run_sweep(dict(p.problem), out / "dataset", n=p.train_plants, seed=p.seed, workers=workers,

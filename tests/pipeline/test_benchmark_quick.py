@@ -54,3 +54,13 @@ def test_transfer_stage_feeds_the_embeddings_and_refits_older_models(tmp_path):
     assert (out / "model-autoencoder" / "model.json").read_text() != weights
     assert len(list((out / "dataset" / "parts").glob("transfer-*.parquet"))) == 5
     assert load_dataset(out / "dataset")["info.from_plant"].notna().any()
+
+
+def test_a_second_benchmark_into_a_running_ones_directory_is_refused(tmp_path):
+    from calib.errors import DataError
+    from calib.manifest import DirLock
+
+    with DirLock(tmp_path / "bench", "benchmark"):
+        with pytest.raises(DataError, match=r"another benchmark \(process \d+\) is writing"):
+            run_protocol(TINY, tmp_path / "bench", workers=1, log=lambda s: None)
+    assert not (tmp_path / "bench" / "manifest.json").exists()
