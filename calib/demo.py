@@ -116,7 +116,8 @@ def summarise(validation_dir: Path, budget: int) -> dict[str, Any]:
 def summary_lines(summary: dict[str, Any]) -> list[str]:
     m = summary["mean_best_J"]
     lines = [
-        f"Meta-GLIS   mean best J after {summary['budget']} experiments: {m.get('meta-glis', float('nan')):+.3f}",
+        f"Meta-GLIS   mean best J after {summary['budget']} experiments: {m.get('meta-glis', float('nan')):+.3f}"
+        "  (J is the closed-loop cost: lower is better)",
         f"GLIS in x   (Latin hypercube start):                  {m.get('glis', float('nan')):+.3f}",
         f"GLIS in x   (warm start at the theta_o optimum):      {m.get('glis-warm', float('nan')):+.3f}",
         f"Meta-GLIS best on {summary['meta_glis_wins']} of {summary['plants']} new plants; "

@@ -17,6 +17,7 @@ def test_demo_smoke_runs_the_whole_pipeline(tmp_path):
     assert result.exit_code == 0, result.output
     lines = [l for l in result.output.splitlines() if l.strip()]
     assert lines[-1] == f"report: {out / 'report.html'}"
+    assert any(l.startswith("Meta-GLIS   mean best J") and "lower is better" in l for l in lines)
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["mean_best_J"]) == {"meta-glis", "glis", "glis-warm"}
     assert (out / "report.html").stat().st_size > 100_000
