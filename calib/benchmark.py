@@ -111,6 +111,20 @@ CURVED = Protocol(
 CURVED_QUICK = replace(CURVED, train_plants=60, train_budget=10_000, keep=100, epochs=500, test_plants=10,
                        budget=40, glis_budget=40, reference_budget=10_000, budgets=(10, 20, 40))
 
+ROSENBROCK_STAGED = replace(
+    ROSENBROCK_PAPER, train_plants=150, train_budget=20_000, keep=200, epochs=400,
+    test_plants=30, budget=100, glis_budget=100, reference_budget=20_000, bound_plants=0,
+    methods=("meta-glis:latent", "meta-glis-lhs", "glis", "stored"), latent_searches=(),
+    budgets=(5, 10, 20, 30, 50, 100),
+)
+"""The staged Meta-GLIS against every alternative at budgets 5 to 100 on 30 held-out plants, at
+a size this shared 2-core machine finishes in minutes (bench/staged_ablation.py reads it)."""
+
+CURVED_STAGED = replace(CURVED, train_plants=150, train_budget=10_000, keep=100, epochs=500, test_plants=30,
+                        reference_budget=10_000, methods=("meta-glis:latent", "meta-glis-lhs", "glis", "stored"),
+                        latent_searches=(), budgets=(5, 10, 20, 30, 50, 100))
+"""As ROSENBROCK_STAGED on the curved family (150 training plants, as in issue 17's figures)."""
+
 CARTPOLE_MEDIUM = Protocol(
     # Explicit timing-model constants (this machine's fit: c0 = 52 us, c_it = 31 ns) make J, and
     # so the whole study, reproducible bit for bit on any machine.
@@ -155,6 +169,8 @@ PROTOCOLS: dict[str, Protocol] = {
     "rosenbrock-quick": ROSENBROCK_QUICK,
     "curved": CURVED,
     "curved-quick": CURVED_QUICK,
+    "rosenbrock-staged": ROSENBROCK_STAGED,
+    "curved-staged": CURVED_STAGED,
 }
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import warnings
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -24,7 +23,10 @@ from calib.optim.base import AskTellOptimizer
 from calib.manifest import DirLock, temp_file, write_json, write_manifest
 from calib.problems.base import Family
 from calib.space import Space
+from calib.staged import StagedMetaGLIS, latent_design, parse_stages
 from calib.stored import StoredOptima
+
+__all__ = ["MetaGLIS", "MetaGLISSettings", "calibrate", "latent_design", "meta_glis", "needs_stored"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,24 @@ class MetaGLISSettings:
     """tau of the 'log' transform as a fraction of (median f - min f)."""
     seed: int = 0
     """Seed of the initial design and the acquisition search."""
+    stages: str = "stored+latent+local"
+    """What Meta-GLIS runs, in order (calib.staged): 'stored' the exact best points of training
+    plants, their encodings then being the latent GLIS's initial design; 'latent' GLIS in the
+    latent space; 'local' CMA-ES in x from the best point. 'latent' alone is calib's Meta-GLIS
+    before the stages (initial design from ``initial``, decoded)."""
+    stored_points: str = "nearest"
+    """Which stored optima stage 1 evaluates: 'nearest' (training plants nearest in theta) or
+    'data' (k-means representatives of all plants, as the 'data' initial design)."""
+    patience: int = 4
+    """Stage 2 ends after this many latent experiments in a row without a gain (calib.staged)."""
+    min_gain: float = 0.01
+    """A gain: the best value fell by more than this fraction of (median - best) of the values seen."""
+    latent_share: float = 0.5
+    """Stage 2 ends at the latest after this fraction of the experiments left after stage 1."""
+    local_step: float = 0.01
+    """Initial CMA-ES step of stage 3, a fraction of each variable's range."""
+    local_popsize: int | None = None
+    """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
 
     def __post_init__(self) -> None:
         if self.budget < 1:
@@ -59,6 +79,17 @@ class MetaGLISSettings:
             raise ConfigError(f"n_initial must lie in [1, budget={self.budget}], got {self.n_initial}")
         if self.initial not in INITIAL_DESIGNS:
             raise ConfigError(f"initial must be one of {list(INITIAL_DESIGNS)}, got {self.initial!r}")
+        from calib.settings import check_float, check_int
+
+        parse_stages(self.stages)
+        if self.stored_points not in ("nearest", "data"):
+            raise ConfigError(f"stored_points must be 'nearest' or 'data', got {self.stored_points!r}")
+        check_int("patience", self.patience, 1)
+        check_float("min_gain", self.min_gain, 0.0, 1.0)
+        check_float("latent_share", self.latent_share, 0.0, 1.0, open_low=True)
+        check_float("local_step", self.local_step, 0.0, 1.0, open_low=True)
+        if self.local_popsize is not None:
+            check_int("local_popsize", self.local_popsize, 2)
 
 
 INITIAL_DESIGNS = ("lhs", "data", "nearest")
@@ -127,7 +158,12 @@ def guarantee_lines(model_dir: str | Path, settings: MetaGLISSettings) -> list[s
     for entry in matching[:1]:
         for name, bound in sorted(entry.get("bounds", {}).items()):
             if bound is None:
-                lines.append(f"{name}: validated on {entry['m']} plants in {entry['validation']}, too few for a bound")
+                from calib.bounds import minimum_validation_size
+
+                need = minimum_validation_size(entry["alpha"], entry["delta"])
+                lines.append(f"{name}: validated on {entry['m']} plants in {entry['validation']}, too few "
+                             f"for a bound at alpha {entry['alpha']}, delta {entry['delta']}: it needs m >= {need} "
+                             f"(calib validate MODEL_DIR -m {need})")
             else:
                 lines.append(
                     f"guarantee ({entry['validation']}): with confidence {1 - entry['delta']:.0%}, on a fraction "
@@ -136,47 +172,13 @@ def guarantee_lines(model_dir: str | Path, settings: MetaGLISSettings) -> list[s
     return lines
 
 
-def latent_design(embedding: Any, stored: StoredOptima, n: int, how: str, seed: int,
-                  theta: np.ndarray | None = None) -> np.ndarray | None:
-    """The initial latent points of Meta-GLIS (None for the Latin hypercube).
+def needs_stored(settings: MetaGLISSettings) -> bool:
+    """Whether Meta-GLIS with ``settings`` needs the training optima (the stored-optima stage, or
+    a latent initial design taken from them)."""
+    from calib.staged import parse_stages
 
-    The training optima are where the decoder is accurate and where good controllers were
-    found, so they make a better start than a design spread over the whole latent box, most of
-    which decodes to points no training plant liked. 'data' needs no theta: k-means over the
-    encoded best point of every training plant, each cluster represented by its medoid (a real
-    encoded optimum), the largest cluster first. 'nearest' takes the n training plants nearest
-    to ``theta``. Points are distinct; GLIS fills any shortfall from its Latin hypercube.
-    """
-    if how == "lhs":
-        return None
-    if stored.plants == 0:
-        raise ConfigError(f"initial design {how!r} needs the training meta-dataset (the model names none; pass it)")
-    if how == "nearest" and (theta is None or stored.theta_space is None):
-        raise ConfigError("initial design 'nearest' needs the plant's theta and the training plants' thetas")
-    Z = np.clip(np.asarray(embedding.encode(stored.best_x[0]), dtype=float), 0.0, 1.0)
-    if how == "nearest":
-        Z = Z[stored.plant_order(theta)]
-    else:
-        Z = _medoids(Z, n, seed)
-    _, first = np.unique(np.round(Z, 12), axis=0, return_index=True)
-    return Z[np.sort(first)][:n]
-
-
-def _medoids(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
-    from scipy.cluster.vq import kmeans2
-
-    if len(Z) <= k:
-        return Z
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # an empty cluster only means fewer representatives
-        centres, labels = kmeans2(Z, k, seed=np.random.default_rng(seed), minit="++")
-    sizes = np.bincount(labels, minlength=k)
-    out = []
-    for j in np.argsort(-sizes, kind="stable"):
-        members = Z[labels == j]
-        if len(members):
-            out.append(members[np.argmin(((members - centres[j]) ** 2).sum(axis=1))])
-    return np.asarray(out)
+    stages = parse_stages(settings.stages)
+    return "stored" in stages or ("latent" in stages and settings.initial != "lhs")
 
 
 class MetaGLIS(AskTellOptimizer):
@@ -237,6 +239,13 @@ class MetaGLIS(AskTellOptimizer):
         self._glis.tell(z, value)
 
 
+def meta_glis(embedding: Any, settings: MetaGLISSettings, stored: StoredOptima, theta: np.ndarray | None = None,
+              **glis_options: Any) -> AskTellOptimizer:
+    """The Meta-GLIS ``settings`` describe: the staged one (calib.staged) for any ``stages``
+    (``'latent'`` alone is the unstaged search, identical to :class:`MetaGLIS`)."""
+    return StagedMetaGLIS(embedding, settings, stored, theta, **glis_options)
+
+
 @dataclass(frozen=True)
 class CalibrationResult:
     """History of a calibration and its best point."""
@@ -283,8 +292,7 @@ def calibrate(
         )
     if stored is None:
         stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
-    z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
-    result = drive(MetaGLIS(embedding, settings, z0=z0), family, theta, settings.budget, seed=experiment_seed)
+    result = drive(meta_glis(embedding, settings, stored, theta), family, theta, settings.budget, seed=experiment_seed)
     history = frame(result, family.x_space.names, method)
     best = best_row(history)
     zcols = [c for c in history.columns if c.startswith("z.")]

@@ -39,12 +39,14 @@ def drive(
 
 
 def frame(result: OptimResult, x_names: Sequence[str], method: str = "") -> pd.DataFrame:
-    """One row per experiment: ``eval``, ``method``, ``z.*`` (latent searches), ``x.*``, ``f`` (the
+    """One row per experiment: ``eval``, ``method``, ``stage`` (staged Meta-GLIS), ``z.*`` (latent searches), ``x.*``, ``f`` (the
     penalised value the optimiser was told), ``ok``, ``reason``, ``best_so_far`` (successes only),
     ``seconds``, ``attempts`` and the family's scalar ``info.*``."""
     n = len(result.F)
     data: dict[str, Any] = {"eval": np.arange(n), "method": method}
     extra_keys = sorted({k for row in result.extra.values() for k in row})
+    if "stage" in extra_keys:  # the staged Meta-GLIS (calib.staged): 1 stored, 2 latent, 3 local
+        data["stage"] = [int(result.extra.get(i, {}).get("stage", 0)) for i in range(n)]
     for key in (k for k in extra_keys if k.startswith("z.")):
         data[key] = [result.extra.get(i, {}).get(key, np.nan) for i in range(n)]
     for j, name in enumerate(x_names):

@@ -22,6 +22,7 @@ from calib.calibrate import (
     MetaGLISSettings,
     guarantee_lines,
     model_settings,
+    needs_stored,
     save_model_settings,
 )
 from calib.errors import ConfigError, DataError
@@ -133,11 +134,12 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
     else:
         th = theta_from_options(family, None, list(theta))
     stored = None
-    if cal.initial != "lhs":
+    if needs_stored(cal):
         dataset = run_path(dataset) if dataset is not None else manifest.dataset_dir
         if dataset is None or not Path(dataset).is_dir():
-            raise ConfigError(f"the initial design {cal.initial!r} needs the training dataset, and {dataset or 'none'} "
-                              "is not a directory; pass the dataset or use initial 'lhs'")
+            what = "the stored-optima stage" if "stored" in cal.stages.split("+") else f"the initial design {cal.initial!r}"
+            raise ConfigError(f"{what} needs the training dataset, and {dataset or 'none'} is not a directory; pass "
+                              "the dataset, or use stages 'latent' with initial 'lhs'")
         stored = load_stored(dataset, family.spec)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -21,7 +21,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import pandas as pd
 
-from calib.calibrate import MetaGLIS, MetaGLISSettings, covered, latent_design, model_settings, record_validation
+from calib.calibrate import MetaGLISSettings, covered, meta_glis, model_settings, record_validation
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
 from calib.dataset.executors import Crash, run_tasks
 from calib.dataset.plan import plant_seeds
@@ -74,6 +74,9 @@ class ValidationSettings:
     """GLIS exploration weight delta, for GLIS in x and in z (None: the model's)."""
     rbf_epsilon: float | None = None
     """GLIS RBF shape parameter, in x and in z (None: the model's)."""
+    stages: str | None = None
+    """Stages of Meta-GLIS (see MetaGLISSettings.stages; None: the model's). The methods
+    'meta-glis:STAGES' run other stages side by side (the ablation)."""
     extra_models: tuple[str, ...] = ()
     """Further model directories searched in their latent spaces (``[how=]DIR``; method name ``how[DIR name]``)."""
     floor_budget: int = 20000
@@ -89,7 +92,7 @@ class ValidationSettings:
         object.__setattr__(self, "extra_models", tuple(str(e) for e in self.extra_models))
         if self.plants < 1:
             raise ConfigError(f"plants must be >= 1, got {self.plants}")
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if m not in METHODS and not _staged_variant(m)]
         if unknown:
             raise ConfigError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
         if self.reference in self.methods:
@@ -104,7 +107,8 @@ class ValidationSettings:
     @property
     def resolved(self) -> bool:
         """Whether every Meta-GLIS setting is given (else they come from the model)."""
-        return None not in (self.budget, self.n_initial, self.initial, self.transform, self.delta_glis, self.rbf_epsilon)
+        return None not in (self.budget, self.n_initial, self.initial, self.transform, self.delta_glis, self.rbf_epsilon,
+                            self.stages)
 
     def with_calibration(self, model: MetaGLISSettings) -> "ValidationSettings":
         """These settings with the ones left None taken from the model's Meta-GLIS settings."""
@@ -113,12 +117,13 @@ class ValidationSettings:
         return replace(self, budget=budget, glis_budget=pick(self.glis_budget, budget),
                        n_initial=pick(self.n_initial, model.n_initial), initial=pick(self.initial, model.initial),
                        transform=pick(self.transform, model.transform), delta_glis=pick(self.delta_glis, model.delta),
-                       rbf_epsilon=pick(self.rbf_epsilon, model.rbf_epsilon))
+                       rbf_epsilon=pick(self.rbf_epsilon, model.rbf_epsilon), stages=pick(self.stages, model.stages))
 
     def calibration(self, seed: int = 0) -> MetaGLISSettings:
         """The Meta-GLIS settings this validation runs (the ones its bound covers)."""
         return MetaGLISSettings(budget=self.budget, n_initial=min(self.n_initial, self.budget), initial=self.initial,
-                                transform=self.transform, delta=self.delta_glis, rbf_epsilon=self.rbf_epsilon, seed=seed)
+                                transform=self.transform, delta=self.delta_glis, rbf_epsilon=self.rbf_epsilon, seed=seed,
+                                stages=self.stages)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -154,13 +159,29 @@ def _glis_x(ctx: Context, x0: np.ndarray | None = None):
     )
 
 
-def _meta_glis(ctx: Context, embedding: Any, paper: bool = False):
-    """Meta-GLIS with the validation's settings, or (``paper``) exactly as the paper has it."""
+def _meta_glis(ctx: Context, embedding: Any, paper: bool = False, stages: str | None = None):
+    """Meta-GLIS with the validation's settings (``stages``: other stages, see calib.staged), or
+    (``paper``) exactly as the paper has it: GLIS in the latent space from a Latin hypercube, on f."""
     settings = ctx.settings.calibration(ctx.seed)
     if paper:
-        settings = replace(settings, initial="lhs", transform="none")
-    z0 = latent_design(embedding, ctx.stored, settings.n_initial, settings.initial, ctx.seed, ctx.theta)
-    return MetaGLIS(embedding, settings, z0=z0)
+        settings = replace(settings, initial="lhs", transform="none", stages="latent")
+    elif stages is not None:
+        settings = replace(settings, stages=stages)
+    return meta_glis(embedding, settings, ctx.stored, ctx.theta)
+
+
+STAGED_PREFIX = "meta-glis:"
+"""Method 'meta-glis:STAGES' is Meta-GLIS with those stages (e.g. 'meta-glis:latent', calib's
+Meta-GLIS before the stages; 'meta-glis:stored+latent'), for the ablation."""
+
+
+def _staged_variant(name: str) -> str | None:
+    """The stages of method ``name`` if it is 'meta-glis:STAGES' (checked), else None."""
+    if not name.startswith(STAGED_PREFIX):
+        return None
+    from calib.staged import parse_stages
+
+    return "+".join(parse_stages(name[len(STAGED_PREFIX):]))
 
 
 def _stored(ctx: Context, nearest_only: bool = False):
@@ -248,17 +269,21 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
         frames = [_run(_optimizer(settings.reference, family.x_space, seed), family, theta, settings.reference_budget,
                        seed, settings.reference)]
     for name in settings.methods:
-        builder, which = METHODS[name]
+        variant = _staged_variant(name)
+        builder, which = METHODS[name] if variant is None else (
+            lambda ctx, v=variant: _meta_glis(ctx, ctx.embedding, stages=v), "budget")
         budget = 1 if which == "one" else getattr(settings, which)
         if name in ("stored", "nearest", "cmaes") and len(stored) == 0:
             raise DataError(f"method {name!r} needs the training dataset, which the model does not name")
-        if name == "stored":
+        if name == "stored" or variant == "stored":
             budget = min(budget, len(stored))
         frames.append(_run(builder(ctx), family, theta, budget, seed, name))
     for how, path, label in extra_searches(settings.extra_models):
         emb = _load_embedding(path)
         if how == LATENT_PREFIX:
-            frames.append(_run(_meta_glis(ctx, emb), family, theta, settings.budget, seed, label))
+            # Another latent space is compared by its search alone (the stages add the same
+            # stored optima and local search to any of them).
+            frames.append(_run(_meta_glis(ctx, emb, stages="latent"), family, theta, settings.budget, seed, label))
             continue
         budget = settings.floor_budget if how == "floor" else settings.budget
         latent = LatentFamily(family, emb)
@@ -386,7 +411,8 @@ def validate(
         need = minimum_validation_size(settings.alpha, settings.delta)
         raise BoundError(
             f"m = {settings.plants} validation plants cannot give the bound at alpha = {settings.alpha}, "
-            f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha)"
+            f"delta = {settings.delta}: k* would exceed m; use at least m = {need} plants (or a larger alpha), "
+            "or --no-bound (require_bound=False) to compare the methods without a bound"
         )
     store = RunStore(out_dir, "validation")
     store.lock()
@@ -423,7 +449,10 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
     if "glis-warm" in settings.methods and family.warm_start is None:
         raise ConfigError(f"problem {family.name!r} has no warm_start point for glis-warm")
     needs_data = sorted({"stored", "nearest", "cmaes"} & set(settings.methods))
-    if settings.initial != "lhs" and dataset_dir is None:
+    staged = [settings.stages] + [v for v in map(_staged_variant, settings.methods) if v is not None]
+    if any("stored" in v.split("+") for v in staged) and dataset_dir is None:
+        needs_data.append("Meta-GLIS with the stored-optima stage")
+    elif settings.initial != "lhs" and dataset_dir is None:
         needs_data.append(f"Meta-GLIS with initial design {settings.initial!r}")
     if needs_data and dataset_dir is None:
         raise DataError(f"method(s) {needs_data} need the training dataset, which the model does not name; pass it")
@@ -583,3 +612,31 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
             "bounds": {name: (e["bound"] or {}).get("bound") for name, e in bounds.items()},
         })
     return bounds
+
+
+REPORT_BUDGETS = (5, 10, 20, 30, 50, 100)
+"""Budgets at which :func:`results` reads each method's best value (those within its budget)."""
+
+
+def results(run_dir: str | Path, method: str = "meta-glis", seed: int = 0) -> tuple[pd.DataFrame, list[Any]]:
+    """(mean best value per method (rows) and budget (columns), ``method`` against the best other
+    method at each budget: :func:`calib.compare.against_best_baseline`, paired over plants).
+
+    The reference (a large budget standing in for the optimum) is a column of its own, read at
+    its final value, and never the baseline."""
+    from calib.compare import against_best_baseline, best_at
+
+    out = Path(run_dir)
+    reference = read_manifest(out, "validation")["settings"]["reference"]
+    history = load_history(out)
+    runs = history[history["method"] != reference]
+    longest = int(runs["eval"].max()) + 1 if len(runs) else 0
+    budgets = sorted({b for b in REPORT_BUDGETS if b < longest} | ({longest} if longest else set()))
+    table = pd.DataFrame({b: best_at(runs, b).mean() for b in budgets})
+    table.columns = [str(b) for b in budgets]
+    ref = history[history["method"] == reference]
+    if len(ref):
+        table.loc[reference] = np.nan
+        table.loc[reference, str(budgets[-1]) if budgets else "final"] = ref.groupby("plant")["best_so_far"].min().mean()
+    comparisons = against_best_baseline(runs, method, budgets, seed=seed) if method in set(runs["method"]) else []
+    return table, comparisons

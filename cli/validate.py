@@ -26,7 +26,7 @@ def validate(
     glis_budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for GLIS in the full space x (default: --budget).")] = None,
     reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = REFERENCE,
     reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = REFERENCE_BUDGET,
-    method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis, meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
+    method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis (staged: stored optima, latent, local), meta-glis:STAGES (e.g. meta-glis:latent, calib's Meta-GLIS before the stages), meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
     extra_model: Annotated[Optional[list[str]], typer.Option("--extra-model", help="Another model directory searched in its latent space, [how=]DIR (how: meta-glis, floor, nelder-mead, de, cmaes, random; repeatable). Named by its directory.")] = None,
     dataset: Annotated[Optional[Path], typer.Option(help="Training dataset (for stored-optima baselines); defaults to the model's.")] = None,
     n_initial: Annotated[Optional[int], typer.Option(help="Initial latent points of Meta-GLIS (default: the model's).")] = None,
@@ -34,20 +34,23 @@ def validate(
     transform: Annotated[Optional[str], typer.Option(help="What every GLIS interpolates: log or none (default: the model's).")] = None,
     glis_delta: Annotated[Optional[float], typer.Option(help="GLIS exploration weight in x and z (default: the model's).")] = None,
     rbf_epsilon: Annotated[Optional[float], typer.Option(help="GLIS RBF shape parameter (default: the model's).")] = None,
+    stages: Annotated[Optional[str], typer.Option(help="Stages of Meta-GLIS: '+'-joined subset of stored+latent+local (default: the model's).")] = None,
     workers: Annotated[int, typer.Option(help="Parallel worker processes (0: all cores).")] = 0,
     scheduler: Annotated[Optional[str], typer.Option(help="Run the plants on an existing Dask cluster at this address, e.g. tcp://host:8786 (the model and dataset directories must be readable there).")] = None,
     dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many worker processes.")] = None,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="Run even when m is too small for the bound (report the gaps only).")] = False,
 ) -> None:
     """Validate a latent space on m new plants: Psi, its empirical CDF and the bound of Theorem 1."""
+    from calib.compare import format_comparisons
     from calib.manifest import read_manifest
     from calib.validate import ValidationSettings, validate as run_validation
+    from calib.validate import results as validation_results
 
     settings = ValidationSettings(
         plants=plants, seed=seed, alpha=alpha, delta=delta, budget=budget, glis_budget=glis_budget,
         reference=reference, reference_budget=reference_budget, methods=tuple(method or METHODS),
         n_initial=n_initial, initial=initial, transform=transform, delta_glis=glis_delta, rbf_epsilon=rbf_epsilon,
-        extra_models=tuple(extra_model or ()), require_bound=not no_bound,
+        stages=stages, extra_models=tuple(extra_model or ()), require_bound=not no_bound,
     )
     with progress_bar() as bar:
         task = bar.add_task("validation plants", total=plants, status="")
@@ -57,10 +60,17 @@ def validate(
     for name, entry in bounds.items():
         b = entry["bound"]
         if b is None:
-            typer.echo(f"{name}: no bound ({entry['error']})")
+            typer.echo(f"{name}: no bound ({entry['error']}; --no-bound ran it without one)")
         else:
             typer.echo(f"{name}: Psi_(k*) = {b['bound']:.4g} (k* = {b['k_star']} of m = {b['m']}, eps_m = {b['eps_m']:.4g}); "
                        f"empirical {1 - alpha:.0%} quantile {b['empirical_quantile']:.4g}")
+    table, comparisons = validation_results(out)
+    typer.echo("mean best value per method and budget (lower is better; the reference at its own budget):")
+    typer.echo(table.to_string(float_format=lambda v: f"{v:.6g}", na_rep="-"))
+    if comparisons:
+        typer.echo(f"{comparisons[0].method} against the best other method at each budget (paired over plants; "
+                   "better/worse only where the 95 % interval excludes 0):")
+        typer.echo(format_comparisons(comparisons))
     covers = read_manifest(out, "validation")["covers"]
     typer.echo("the bound covers Meta-GLIS with " + ", ".join(f"{k}={v}" for k, v in covers.items())
                + " (calib calibrate uses the model's settings by default)")

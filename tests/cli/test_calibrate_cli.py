@@ -4,7 +4,6 @@ import numpy as np
 import pandas as pd
 from typer.testing import CliRunner
 
-from calib.calibrate import latent_design
 from calib.embed import load_embedding
 from calib.problems.rosenbrock import RosenbrockFamily
 from calib.stored import load_stored
@@ -21,10 +20,16 @@ def test_calibrate_starts_from_the_models_training_optima(rosen_run, tmp_path):
     history = pd.read_parquet(out / "history.parquet")
     saved = json.loads((out / "result.json").read_text())
     assert len(history) == 7 and saved["best_f"] == history["f"].min()
-    # The dataset comes from the model's manifest: the first points are its encoded optima.
+    # The dataset comes from the model's manifest: the first points are its exact optima, those of
+    # the training plants nearest to theta first (stage 1 of the staged Meta-GLIS).
     fam = RosenbrockFamily(3)
-    expected = latent_design(load_embedding(rosen_run["pca"]), load_stored(rosen_run["dataset"], fam.spec), 3, "data", 0)
-    np.testing.assert_allclose(history[["z.0", "z.1"]].to_numpy()[:3], expected, atol=1e-12)
+    stored = load_stored(rosen_run["dataset"], fam.spec)
+    theta = np.array(list(saved["theta"].values()))
+    expected = stored.ordered_for(theta)[:3]
+    np.testing.assert_array_equal(history[[f"x.{n}" for n in fam.x_space.names]].to_numpy()[:3], expected)
+    assert list(history["stage"][:3]) == [1, 1, 1]
+    np.testing.assert_allclose(history[["z.0", "z.1"]].to_numpy()[:3],
+                               load_embedding(rosen_run["pca"]).encode(expected), atol=1e-12)
 
 
 def test_calibrate_without_a_dataset_is_one_line(rosen_run, tmp_path):

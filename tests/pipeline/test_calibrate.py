@@ -17,7 +17,7 @@ def setup(rosen_run):
 
 def test_meta_glis_searches_the_latent_box(setup):
     fam, theta, emb = setup
-    s = MetaGLISSettings(budget=15, n_initial=4, initial="lhs", delta=0.1, rbf_epsilon=1.0, seed=3)
+    s = MetaGLISSettings(budget=15, n_initial=4, initial="lhs", stages="latent", delta=0.1, rbf_epsilon=1.0, seed=3)
     res = calibrate(fam, theta, emb, s)
     h = res.history
     Z = h[["z.0", "z.1"]].to_numpy()
@@ -32,17 +32,17 @@ def test_meta_glis_searches_the_latent_box(setup):
 
 def test_calibration_is_reproducible_and_seeded(setup):
     fam, theta, emb = setup
-    s = MetaGLISSettings(budget=10, n_initial=4, initial="lhs", seed=5)
+    s = MetaGLISSettings(budget=10, n_initial=4, initial="lhs", stages="latent", seed=5)
     a = calibrate(fam, theta, emb, s).history
     b = calibrate(fam, theta, emb, s).history
-    c = calibrate(fam, theta, emb, MetaGLISSettings(budget=10, n_initial=4, initial="lhs", seed=6)).history
+    c = calibrate(fam, theta, emb, MetaGLISSettings(budget=10, n_initial=4, initial="lhs", stages="latent", seed=6)).history
     np.testing.assert_array_equal(a["f"], b["f"])
     assert not np.array_equal(a["f"], c["f"])
 
 
 def test_ask_tell_requires_matching_ask(setup):
     _, _, emb = setup
-    opt = MetaGLIS(emb, MetaGLISSettings(budget=5, n_initial=2, initial="lhs"))
+    opt = MetaGLIS(emb, MetaGLISSettings(budget=5, n_initial=2, initial="lhs", stages="latent"))
     with pytest.raises(ConfigError, match="without a matching ask"):
         opt.tell(np.zeros(3), 1.0)
 
@@ -53,12 +53,12 @@ def test_theta_outside_training_box_warns_in_the_library(setup):
     fam, _, emb = setup
     th = fam.theta_space.upper * 1.1
     with pytest.warns(UserWarning, match="theta lies outside the box: A=") as caught:
-        calibrate(fam, th, emb, MetaGLISSettings(budget=3, n_initial=2, initial="lhs"))
+        calibrate(fam, th, emb, MetaGLISSettings(budget=3, n_initial=2, initial="lhs", stages="latent"))
     assert "B=" in str(caught[0].message)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # inside the box: no warning
         calibrate(fam, (fam.theta_space.lower + fam.theta_space.upper) / 2, emb,
-                  MetaGLISSettings(budget=3, n_initial=2, initial="lhs"))
+                  MetaGLISSettings(budget=3, n_initial=2, initial="lhs", stages="latent"))
 
 
 def test_settings_validated():
@@ -75,7 +75,7 @@ def stored(rosen_run):
 
 def test_data_design_starts_at_distinct_encoded_training_optima(setup, stored):
     fam, theta, emb = setup
-    res = calibrate(fam, theta, emb, MetaGLISSettings(budget=8, n_initial=4, initial="data", seed=1), stored=stored)
+    res = calibrate(fam, theta, emb, MetaGLISSettings(budget=8, n_initial=4, initial="data", seed=1, stages="latent"), stored=stored)
     Z0 = res.history[["z.0", "z.1"]].to_numpy()[:4]
     encoded = np.clip(emb.encode(stored.best_x[0]), 0, 1)
     # Each initial point is the encoding of some training plant's best point, all different.

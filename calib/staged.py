@@ -1,0 +1,283 @@
+"""The staged Meta-GLIS: stored optima, then the latent space, then a local search in x.
+
+Each stage fixes what the one before cannot do:
+
+1. **stored** -- the exact best points of training plants (never their decodings: the decoder
+   moves every point a little, and on a family whose optima cluster tightly that is most of the
+   error). Nearest plants in theta first, or k-means representatives of all plants (setting
+   ``stored_points``). Their encodings, with the values the exact points got, are the initial
+   design of the latent GLIS.
+2. **latent** -- GLIS over the latent box [0, 1]^n_z through the decoder (calib.calibrate's
+   MetaGLIS): the search that generalises between training plants.
+3. **local** -- CMA-ES in x started at the best point found, with a small step: the decoder's
+   image is a manifold, so no latent search gets below the best value on it (the latent floor);
+   a search in x does.
+
+The rule that moves between stages (:class:`StageRule`, documented and measured by
+``bench/staged_ablation.py``): stage 1 runs ``n_initial`` stored points; stage 2 runs until
+``patience`` latent experiments in a row improved the best value by less than ``min_gain`` of
+the spread between the median and the best value seen, or until it has used ``latent_share``
+of the experiments left after stage 1; stage 3 runs to the end of the budget. Without a later
+stage, stage 1 runs the whole stored list (``stages='stored'`` is the stored-optima baseline).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from calib.errors import ConfigError
+from calib.optim.base import AskTellOptimizer
+from calib.stored import StoredOptima
+
+STAGE_NAMES = ("stored", "latent", "local")
+"""The stages, in the order they run; ``MetaGLISSettings.stages`` names a subset joined by '+'."""
+
+
+def parse_stages(stages: str) -> tuple[str, ...]:
+    """('stored', 'latent', ...) from 'stored+latent+...'; order and spelling checked."""
+    names = tuple(s.strip() for s in str(stages).split("+") if s.strip())
+    unknown = [s for s in names if s not in STAGE_NAMES]
+    if unknown or not names:
+        raise ConfigError(f"stages must be a '+'-joined subset of {'+'.join(STAGE_NAMES)}, got {stages!r}")
+    if list(names) != sorted(set(names), key=STAGE_NAMES.index):
+        raise ConfigError(f"stages run in the order {'+'.join(STAGE_NAMES)}, each once; got {stages!r}")
+    return names
+
+
+@dataclass(frozen=True)
+class StageRule:
+    """When the staged Meta-GLIS moves from one stage to the next (see the module docstring)."""
+
+    n_stored: int
+    """Stage-1 experiments (exact stored optima)."""
+    patience: int
+    """Stage 2 ends after this many latent experiments in a row without a gain."""
+    min_gain: float
+    """A gain: the best value fell by more than this fraction of (median - best) of the values seen."""
+    latent_share: float
+    """Stage 2 ends at the latest after this fraction of the experiments left after stage 1."""
+
+    def latent_cap(self, budget: int) -> int:
+        """Most stage-2 experiments in a run of ``budget`` (at least one while any are left)."""
+        left = max(0, budget - self.n_stored)
+        return min(left, max(1, int(np.ceil(self.latent_share * left)))) if left else 0
+
+    def latent_done(self, stalled: int, used: int, budget: int) -> bool:
+        """Whether stage 2 is over after ``used`` latent experiments, the last ``stalled`` without a gain."""
+        return stalled >= self.patience or used >= self.latent_cap(budget)
+
+    @staticmethod
+    def gained(best_before: float, value: float, values: np.ndarray, min_gain: float) -> bool:
+        """Whether ``value`` improved ``best_before`` by more than ``min_gain`` of the spread."""
+        if not np.isfinite(value):
+            return False
+        if not np.isfinite(best_before):
+            return True
+        finite = values[np.isfinite(values)]
+        spread = float(np.median(finite) - best_before) if len(finite) else 0.0
+        return value < best_before - min_gain * max(spread, 0.0)
+
+
+def latent_design(embedding: Any, stored: StoredOptima, n: int, how: str, seed: int,
+                  theta: np.ndarray | None = None) -> np.ndarray | None:
+    """The initial latent points of Meta-GLIS (None for the Latin hypercube).
+
+    Stage 1 of the staged Meta-GLIS replaces this design by the exact stored points (their
+    encodings); it remains the design of the latent search alone (``stages='latent'``).
+
+    The training optima are where the decoder is accurate and where good controllers were
+    found, so they make a better start than a design spread over the whole latent box, most of
+    which decodes to points no training plant liked. 'data' needs no theta: k-means over the
+    encoded best point of every training plant, each cluster represented by its medoid (a real
+    encoded optimum), the largest cluster first. 'nearest' takes the n training plants nearest
+    to ``theta``. Points are distinct; GLIS fills any shortfall from its Latin hypercube.
+    """
+    if how == "lhs":
+        return None
+    if stored.plants == 0:
+        raise ConfigError(f"initial design {how!r} needs the training meta-dataset (the model names none; pass it)")
+    if how == "nearest" and (theta is None or stored.theta_space is None):
+        raise ConfigError("initial design 'nearest' needs the plant's theta and the training plants' thetas")
+    Z = np.clip(np.asarray(embedding.encode(stored.best_x[0]), dtype=float), 0.0, 1.0)
+    if how == "nearest":
+        Z = Z[stored.plant_order(theta)]
+    else:
+        Z = _medoids(Z, n, seed)
+    _, first = np.unique(np.round(Z, 12), axis=0, return_index=True)
+    return Z[np.sort(first)][:n]
+
+
+def _medoids(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
+    return Z[_medoid_rows(Z, k, seed)]
+
+
+def _medoid_rows(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
+    """Rows of ``Z`` that are the medoids of a k-means clustering, the largest cluster first."""
+    from scipy.cluster.vq import kmeans2
+
+    if len(Z) <= k:
+        return np.arange(len(Z))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an empty cluster only means fewer representatives
+        centres, labels = kmeans2(Z, k, seed=np.random.default_rng(seed), minit="++")
+    sizes = np.bincount(labels, minlength=k)
+    out = []
+    for j in np.argsort(-sizes, kind="stable"):
+        rows = np.flatnonzero(labels == j)
+        if len(rows):
+            out.append(rows[np.argmin(((Z[rows] - centres[j]) ** 2).sum(axis=1))])
+    return np.asarray(out, dtype=int)
+
+
+def stored_points(embedding: Any, stored: StoredOptima, n: int | None, how: str, seed: int,
+                  theta: np.ndarray | None) -> np.ndarray:
+    """The exact stored optima stage 1 evaluates, in order (``n`` None: every distinct one).
+
+    'nearest': the best point of each training plant, nearest in normalised theta first, then the
+    plants' lower-ranked points. 'data' (no theta needed): the k-means representatives of
+    :func:`calib.calibrate.latent_design` first (the exact points, not their decodings), then the
+    rest in stored order.
+    """
+    if stored.plants == 0:
+        raise ConfigError("the staged Meta-GLIS starts from the training optima: it needs the training "
+                          "meta-dataset (the model names none; pass it)")
+    if how == "nearest":
+        if theta is None or stored.theta_space is None:
+            raise ConfigError("stored_points 'nearest' needs the plant's theta and the training plants' thetas")
+        points = stored.ordered_for(theta)
+    elif how == "data":
+        best = stored.best_x[0]
+        Z = np.clip(np.asarray(embedding.encode(best), dtype=float), 0.0, 1.0)
+        first = best[_medoid_rows(Z, len(best) if n is None else n, seed)]
+        rest = stored.ordered_for(None)
+        points = np.vstack([first, rest])
+        _, keep = np.unique(points, axis=0, return_index=True)
+        points = points[np.sort(keep)]
+    else:
+        raise ConfigError(f"stored_points must be 'nearest' or 'data', got {how!r}")
+    return points if n is None else points[:n]
+
+
+class StagedMetaGLIS(AskTellOptimizer):
+    """Ask/tell Meta-GLIS in three stages (module docstring); each history row has its ``stage``
+    (1, 2 or 3) and, for stages 1 and 2, the latent point ``z.*`` GLIS was told."""
+
+    name = "meta-glis"
+
+    def __init__(self, embedding: Any, settings: Any, stored: StoredOptima, theta: np.ndarray | None = None,
+                 **glis_options: Any):
+        """``settings``: a :class:`calib.calibrate.MetaGLISSettings` (its ``budget`` sets the
+        stage-2 cap); ``stored``: the training optima (stage 1); ``theta``: the plant, for the
+        nearest stored optima."""
+        from calib.optim import make_optimizer
+
+        space = embedding.x_space
+        super().__init__(space.lower, space.upper, seed=settings.seed)
+        self.embedding = embedding
+        self.settings = settings
+        self.stages = parse_stages(settings.stages)
+        self.budget = int(settings.budget)
+        nz = int(embedding.latent_dim)
+        later = len(self.stages) > 1
+        if "stored" in self.stages:
+            self._stored_x = stored_points(embedding, stored, settings.n_initial if later else None,
+                                           settings.stored_points, settings.seed, theta)
+            if not later:
+                self.capacity = len(self._stored_x)
+            z0 = np.clip(np.asarray(embedding.encode(self._stored_x), dtype=float), 0.0, 1.0)
+        else:
+            self._stored_x = np.zeros((0, self.dim))
+            z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
+        self.rule = StageRule(n_stored=len(self._stored_x), patience=settings.patience,
+                              min_gain=settings.min_gain, latent_share=settings.latent_share)
+        self._glis = None
+        if "latent" in self.stages:
+            self._glis = make_optimizer(
+                "glis", np.zeros(nz), np.ones(nz), seed=settings.seed,
+                x0=None if z0 is None or not len(z0) else z0[: max(settings.n_initial, len(self._stored_x))],
+                n_initial=max(settings.n_initial, len(self._stored_x)),
+                delta=settings.delta, eps=settings.rbf_epsilon, transform=settings.transform,
+                log_offset=settings.log_offset, **glis_options,
+            )
+        self._local = None
+        self._stage = 1 if "stored" in self.stages else 2 if "latent" in self.stages else 3
+        self._latent_used = 0
+        self._stalled = 0
+        self._pending: deque[tuple[int, np.ndarray | None]] = deque()
+        self.switches: dict[int, int] = {}
+        """Stage -> index of the first experiment of that stage (for the report and the tests)."""
+
+    # --- the rule ---------------------------------------------------------------------------
+    @property
+    def stage(self) -> int:
+        """The stage the next ask() will come from."""
+        return self._stage
+
+    def _advance(self) -> None:
+        n = len(self.history) + len(self._pending)
+        if self._stage == 1 and n >= len(self._stored_x) and len(self.stages) > 1:
+            self._stage = 2 if "latent" in self.stages else 3
+        if self._stage == 2 and "local" in self.stages and self.rule.latent_done(
+                self._stalled, self._latent_used, self.budget):
+            self._stage = 3
+        if self._stage == 1 and n >= len(self._stored_x):
+            raise ConfigError(f"the staged Meta-GLIS has only {len(self._stored_x)} stored points to propose")
+
+    def _start_local(self) -> None:
+        from calib.optim import make_optimizer
+
+        ok = self.history.ok
+        start = self.history.X[int(np.argmin(np.where(ok, self.history.raw, np.inf)))] if ok.any() else None
+        s = self.settings
+        self._local = make_optimizer("cmaes", self.lower, self.upper, seed=self.rng, x0=start,
+                                     sigma0=s.local_step, popsize=s.local_popsize)
+        self._local.set_failure_value(self.history.failure_value)
+
+    # --- ask/tell ---------------------------------------------------------------------------
+    def set_failure_value(self, value: float) -> None:
+        super().set_failure_value(value)
+        if self._glis is not None:
+            self._glis.set_failure_value(value)
+
+    def ask(self) -> np.ndarray:
+        self._advance()
+        stage = self._stage
+        self.switches.setdefault(stage, len(self.history) + len(self._pending))
+        if stage == 1:
+            i = len(self.history) + len(self._pending)
+            z = np.asarray(self._glis.ask(), dtype=float) if self._glis is not None else None
+            self._pending.append((1, z))
+            return self._stored_x[i].copy()
+        if stage == 2:
+            z = np.asarray(self._glis.ask(), dtype=float)
+            self._pending.append((2, z))
+            return np.clip(np.asarray(self.embedding.decode(z[None, :]), dtype=float)[0], self.lower, self.upper)
+        if self._local is None:
+            self._start_local()
+        self._pending.append((3, None))
+        return np.asarray(self._local.ask(), dtype=float)
+
+    def tell(self, x: Any, value: Any) -> None:
+        if not self._pending:
+            raise ConfigError("tell() called without a matching ask()")
+        stage, z = self._pending.popleft()
+        ok = self.history.ok
+        best_before = float(np.min(np.where(ok, self.history.raw, np.inf))) if len(ok) else np.inf
+        columns: dict[str, Any] = {"stage": stage}
+        if z is not None:
+            columns.update({f"z.{i}": float(v) for i, v in enumerate(z)})
+        raw, good, _ = self.history.add(x, value, columns=columns)
+        if z is not None:
+            self._glis.tell(z, value)
+        if stage == 3:
+            self._local.tell(x, value)
+        if stage == 2:
+            self._latent_used += 1
+            gained = good and StageRule.gained(best_before, raw, np.where(ok, self.history.raw[:-1], np.nan),
+                                               self.rule.min_gain)
+            self._stalled = 0 if gained else self._stalled + 1

@@ -1,0 +1,157 @@
+"""The staged Meta-GLIS: the switching rule, the exact stored points of stage 1, the local stage 3.
+
+The problem: a quadratic on [0, 1]^3 whose minimiser c lies off the decoder's line (a real PCA
+embedding with hand-set arrays), so the latent search has a floor above min f = 0; the stored
+optima are points near c, as training plants' optima near the new plant's would be.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.calibrate import MetaGLIS, MetaGLISSettings, latent_design
+from calib.embed.pca import PCAEmbedding, PCASettings
+from calib.errors import ConfigError
+from calib.optim.base import run
+from calib.space import Space
+from calib.staged import StagedMetaGLIS, StageRule, parse_stages, stored_points
+from calib.stored import StoredOptima
+
+C = np.array([0.62, 0.71, 0.33])
+
+
+def objective(x: np.ndarray) -> float:
+    return float(np.sum((np.asarray(x) - C) ** 2))
+
+
+@pytest.fixture(scope="module")
+def embedding() -> PCAEmbedding:
+    """z in [0, 1] -> (z, 0.5, 0.5): its best point (0.62, 0.5, 0.5) has f = 0.0765."""
+    emb = PCAEmbedding(PCASettings(latent_dim=1))
+    emb.x_space_ = Space.box(["a", "b", "c"], np.zeros(3), np.ones(3))
+    emb.mean_ = np.array([0.5, 0.5, 0.5])
+    emb.components_ = np.array([[1.0], [0.0], [0.0]])
+    emb.score_min_, emb.score_max_ = np.array([-0.5]), np.array([0.5])
+    return emb
+
+
+LATENT_FLOOR = (0.71 - 0.5) ** 2 + (0.5 - 0.33) ** 2
+
+
+@pytest.fixture(scope="module")
+def stored() -> StoredOptima:
+    """Eight training plants (theta in [0, 1]); plant i's optimum is c plus an offset growing with
+    its distance to theta = 0.5, so the nearest plants have the best points."""
+    thetas = np.linspace(0.0, 1.0, 8)[:, None]
+    offsets = np.array([[0.3, -0.3, 0.3], [0.15, 0.3, -0.15]])
+    best = np.array([np.clip(C + (0.5 + abs(t - 0.5)) * offsets[i % 2], 0, 1) for i, t in enumerate(thetas[:, 0])])
+    return StoredOptima(thetas, best[None], Space.box(["t"], [0.0], [1.0]))
+
+
+def settings(**changes) -> MetaGLISSettings:
+    base = dict(budget=40, n_initial=3, initial="data", delta=0.5, rbf_epsilon=1.0, seed=2, stored_points="nearest",
+                patience=3, min_gain=0.01, latent_share=0.5, local_step=0.05)
+    return MetaGLISSettings(**{**base, **changes})
+
+
+def staged_run(embedding, stored, s=None, theta=0.5):
+    opt = StagedMetaGLIS(embedding, s or settings(), stored, np.array([theta]))
+    return opt, run(opt, objective, (s or settings()).budget)
+
+
+def test_stages_are_parsed_in_their_order():
+    assert parse_stages("stored+latent+local") == ("stored", "latent", "local")
+    assert parse_stages("latent") == ("latent",)
+    with pytest.raises(ConfigError, match="order"):
+        parse_stages("latent+stored")
+    with pytest.raises(ConfigError, match="subset"):
+        parse_stages("stored+global")
+    with pytest.raises(ConfigError, match="stages"):
+        MetaGLISSettings(stages="local+local")
+
+
+def test_rule_ends_the_latent_stage_on_patience_or_its_share():
+    rule = StageRule(n_stored=6, patience=3, min_gain=0.1, latent_share=0.5)
+    assert rule.latent_cap(100) == 47 and rule.latent_cap(7) == 1 and rule.latent_cap(6) == 0
+    assert not rule.latent_done(stalled=2, used=10, budget=100)
+    assert rule.latent_done(stalled=3, used=10, budget=100)
+    assert rule.latent_done(stalled=0, used=47, budget=100)
+    # A gain is a fall of more than min_gain of (median - best): 10 -> 9.5 with median 15 is not.
+    values = np.array([10.0, 15.0, 20.0])
+    assert not StageRule.gained(10.0, 9.5, values, 0.1)
+    assert StageRule.gained(10.0, 9.4, values, 0.1)
+    assert not StageRule.gained(10.0, np.nan, values, 0.1)
+
+
+def test_stage_one_evaluates_the_exact_stored_optima_nearest_first(embedding, stored):
+    opt, res = staged_run(embedding, stored)
+    expected = stored.ordered_for(np.array([0.5]))[:3]
+    np.testing.assert_array_equal(res.X[:3], expected)
+    # Not their decodings: the decoder moves each of them off the line's points.
+    assert not np.allclose(embedding.decode(embedding.encode(expected)), expected)
+    # The latent GLIS was told the encodings with the values the exact points got.
+    np.testing.assert_allclose(opt._glis.history.X[:3, 0], embedding.encode(expected)[:, 0])
+    np.testing.assert_array_equal(opt._glis.history.F[:3], res.F[:3])
+    assert [res.extra[i]["stage"] for i in range(3)] == [1, 1, 1]
+
+
+def test_stage_switches_follow_the_rule(embedding, stored):
+    s = settings()
+    opt, res = staged_run(embedding, stored, s)
+    stages = np.array([res.extra[i]["stage"] for i in range(len(res.F))])
+    assert list(np.unique(stages)) == [1, 2, 3] and np.all(np.diff(stages) >= 0)
+    first2, first3 = opt.switches[2], opt.switches[3]
+    assert first2 == s.n_initial
+    # Replay the rule on the stage-2 rows: stage 3 starts at the first experiment it allows.
+    stalled, used = 0, 0
+    for i in range(first2, first3):
+        before = float(np.min(res.raw[:i]))
+        stalled = 0 if StageRule.gained(before, res.raw[i], res.raw[:i], s.min_gain) else stalled + 1
+        used += 1
+        assert opt.rule.latent_done(stalled, used, s.budget) == (i == first3 - 1)
+
+
+def test_stage_three_stays_in_the_box_and_goes_below_the_latent_floor(embedding, stored):
+    opt, res = staged_run(embedding, stored)
+    local = np.array([res.extra[i]["stage"] == 3 for i in range(len(res.F))])
+    assert np.all((res.X >= 0) & (res.X <= 1))
+    before = res.raw[~local].min()
+    assert before > 0.03  # the stored optima and the latent line stop short of c
+    assert res.raw[local].min() < 0.5 * min(before, LATENT_FLOOR)
+
+
+def test_stages_without_the_latent_search(embedding, stored):
+    # Stage 1 alone is the stored-optima list, to its end; stage 1 then 3 skips the latent space.
+    opt = StagedMetaGLIS(embedding, settings(stages="stored", budget=8), stored, np.array([0.5]))
+    assert opt.capacity == 8
+    res = run(opt, objective, 8)
+    np.testing.assert_array_equal(res.X, stored.ordered_for(np.array([0.5])))
+    opt, res = staged_run(embedding, stored, settings(stages="stored+local", budget=15))
+    assert [res.extra[i]["stage"] for i in range(15)] == [1] * 3 + [3] * 12
+
+
+def test_latent_stage_alone_is_the_unstaged_meta_glis(embedding, stored):
+    s = settings(stages="latent", budget=12)
+    theta = np.array([0.5])
+    z0 = latent_design(embedding, stored, s.n_initial, s.initial, s.seed, theta)
+    old = run(MetaGLIS(embedding, s, z0=z0), objective, 12)
+    _, new = staged_run(embedding, stored, s)
+    np.testing.assert_array_equal(old.X, new.X)
+
+
+def test_staged_runs_are_seeded(embedding, stored):
+    a = staged_run(embedding, stored)[1]
+    b = staged_run(embedding, stored)[1]
+    c = staged_run(embedding, stored, settings(seed=3))[1]
+    np.testing.assert_array_equal(a.X, b.X)
+    assert not np.array_equal(a.X, c.X)
+
+
+def test_representative_stored_points_need_no_theta(embedding, stored):
+    X = stored_points(embedding, stored, 3, "data", 0, None)
+    assert len(X) == 3 and all(any(np.array_equal(x, b) for b in stored.best_x[0]) for x in X)
+    with pytest.raises(ConfigError, match="needs the plant's theta"):
+        stored_points(embedding, stored, 3, "nearest", 0, None)
+    with pytest.raises(ConfigError, match="meta-dataset"):
+        stored_points(embedding, StoredOptima.empty(1, 3), 3, "nearest", 0, np.array([0.5]))
