@@ -79,6 +79,9 @@ def main(name: str, out: str, workers: int = 2) -> None:
     err = relative_errors(history, p.reference, budgets)
     plants = history["plant"].nunique()
     print(f"{name}: {plants} held-out plants, reference {p.reference} ({p.reference_budget} experiments)")
+    from calib.calibrate import model_settings
+
+    print(f"staged Meta-GLIS settings: {settings.with_calibration(model_settings(model)).calibration()}")
     print("\nmedian relative error against the reference (Psi), per budget")
     print(err.map(lambda v: f"{v:.3%}").to_string())
     print("\nablation (median Psi)")

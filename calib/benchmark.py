@@ -112,13 +112,17 @@ CURVED_QUICK = replace(CURVED, train_plants=60, train_budget=10_000, keep=100, e
                        budget=40, glis_budget=40, reference_budget=10_000, budgets=(10, 20, 40))
 
 ROSENBROCK_STAGED = replace(
-    ROSENBROCK_PAPER, train_plants=150, train_budget=20_000, keep=200, epochs=400,
-    test_plants=30, budget=100, glis_budget=100, reference_budget=20_000, bound_plants=0,
+    ROSENBROCK_PAPER, train_plants=120, train_budget=100_000, keep=200, epochs=400,
+    test_plants=30, budget=100, glis_budget=100, reference_budget=100_000, bound_plants=0,
     methods=("meta-glis:latent", "meta-glis-lhs", "glis", "stored"), latent_searches=(),
     budgets=(5, 10, 20, 30, 50, 100),
 )
 """The staged Meta-GLIS against every alternative at budgets 5 to 100 on 30 held-out plants, at
 a size this shared 2-core machine finishes in minutes (bench/staged_ablation.py reads it)."""
+
+ROSENBROCK_STAGED_SHORT = replace(ROSENBROCK_STAGED, train_plants=150, train_budget=20_000)
+"""As ROSENBROCK_STAGED from training optima of 20,000 DE experiments (unconverged: the decoder's
+points beat the stored ones there), the case where the latent stage must carry the search."""
 
 CURVED_STAGED = replace(CURVED, train_plants=150, train_budget=10_000, keep=100, epochs=500, test_plants=30,
                         reference_budget=10_000, methods=("meta-glis:latent", "meta-glis-lhs", "glis", "stored"),
@@ -170,6 +174,7 @@ PROTOCOLS: dict[str, Protocol] = {
     "curved": CURVED,
     "curved-quick": CURVED_QUICK,
     "rosenbrock-staged": ROSENBROCK_STAGED,
+    "rosenbrock-staged-short": ROSENBROCK_STAGED_SHORT,
     "curved-staged": CURVED_STAGED,
 }
 

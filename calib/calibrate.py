@@ -61,15 +61,17 @@ class MetaGLISSettings:
     stored_points: str = "nearest"
     """Which stored optima stage 1 evaluates: 'nearest' (training plants nearest in theta) or
     'data' (k-means representatives of all plants, as the 'data' initial design)."""
-    patience: int = 4
+    n_stored: int = 6
+    """Stage-1 experiments: exact stored optima evaluated first (calib.staged)."""
+    patience: int = 10
     """Stage 2 ends after this many latent experiments in a row without a gain (calib.staged)."""
     min_gain: float = 0.01
     """A gain: the best value fell by more than this fraction of (median - best) of the values seen."""
     latent_share: float = 0.5
     """Stage 2 ends at the latest after this fraction of the experiments left after stage 1."""
-    local_step: float = 0.01
+    local_step: float = 0.03
     """Initial CMA-ES step of stage 3, a fraction of each variable's range."""
-    local_popsize: int | None = None
+    local_popsize: int | None = 6
     """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
 
     def __post_init__(self) -> None:
@@ -85,6 +87,7 @@ class MetaGLISSettings:
         if self.stored_points not in ("nearest", "data"):
             raise ConfigError(f"stored_points must be 'nearest' or 'data', got {self.stored_points!r}")
         check_int("patience", self.patience, 1)
+        check_int("n_stored", self.n_stored, 1)
         check_float("min_gain", self.min_gain, 0.0, 1.0)
         check_float("latent_share", self.latent_share, 0.0, 1.0, open_low=True)
         check_float("local_step", self.local_step, 0.0, 1.0, open_low=True)

@@ -14,7 +14,8 @@ Each stage fixes what the one before cannot do:
    a search in x does.
 
 The rule that moves between stages (:class:`StageRule`, documented and measured by
-``bench/staged_ablation.py``): stage 1 runs ``n_initial`` stored points; stage 2 runs until
+``bench/staged_ablation.py``): stage 1 runs ``n_stored`` stored points; stage 2 (starting with
+the ``n_initial`` points of the latent initial design) runs until
 ``patience`` latent experiments in a row improved the best value by less than ``min_gain`` of
 the spread between the median and the best value seen, or until it has used ``latent_share``
 of the experiments left after stage 1; stage 3 runs to the end of the budget. Without a later
@@ -185,24 +186,31 @@ class StagedMetaGLIS(AskTellOptimizer):
         nz = int(embedding.latent_dim)
         later = len(self.stages) > 1
         if "stored" in self.stages:
-            self._stored_x = stored_points(embedding, stored, settings.n_initial if later else None,
+            self._stored_x = stored_points(embedding, stored, settings.n_stored if later else None,
                                            settings.stored_points, settings.seed, theta)
             if not later:
                 self.capacity = len(self._stored_x)
-            z0 = np.clip(np.asarray(embedding.encode(self._stored_x), dtype=float), 0.0, 1.0)
         else:
             self._stored_x = np.zeros((0, self.dim))
-            z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
         self.rule = StageRule(n_stored=len(self._stored_x), patience=settings.patience,
                               min_gain=settings.min_gain, latent_share=settings.latent_share)
         self._glis = None
         if "latent" in self.stages:
+            # GLIS's initial design: the encodings of the stored points (told their exact values),
+            # then the latent design of ``initial``, decoded as before. The stored optima of the
+            # nearest plants encode to a tight cluster; the design spreads the start over the
+            # training optima (on the curved family the search lost 12 points of median Psi at 30
+            # experiments without it).
+            zs = np.clip(np.asarray(embedding.encode(self._stored_x), dtype=float), 0.0, 1.0).reshape(-1, nz)
+            design = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
+            if design is not None and len(zs):
+                far = np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9
+                design = design[far]
+            z0 = np.vstack([zs] + ([] if design is None else [design]))
             self._glis = make_optimizer(
-                "glis", np.zeros(nz), np.ones(nz), seed=settings.seed,
-                x0=None if z0 is None or not len(z0) else z0[: max(settings.n_initial, len(self._stored_x))],
-                n_initial=max(settings.n_initial, len(self._stored_x)),
-                delta=settings.delta, eps=settings.rbf_epsilon, transform=settings.transform,
-                log_offset=settings.log_offset, **glis_options,
+                "glis", np.zeros(nz), np.ones(nz), seed=settings.seed, x0=z0 if len(z0) else None,
+                n_initial=len(zs) + settings.n_initial, delta=settings.delta, eps=settings.rbf_epsilon,
+                transform=settings.transform, log_offset=settings.log_offset, **glis_options,
             )
         self._local = None
         self._stage = 1 if "stored" in self.stages else 2 if "latent" in self.stages else 3

@@ -627,10 +627,12 @@ def results(run_dir: str | Path, method: str = "meta-glis", seed: int = 0) -> tu
     from calib.compare import against_best_baseline, best_at
 
     out = Path(run_dir)
-    reference = read_manifest(out, "validation")["settings"]["reference"]
+    settings = read_manifest(out, "validation")["settings"]
+    reference = settings["reference"]
     history = load_history(out)
     runs = history[history["method"] != reference]
-    longest = int(runs["eval"].max()) + 1 if len(runs) else 0
+    # The methods' budgets (a latent floor's long search is read at them too).
+    longest = max(int(settings.get("budget") or 0), int(settings.get("glis_budget") or 0))
     budgets = sorted({b for b in REPORT_BUDGETS if b < longest} | ({longest} if longest else set()))
     table = pd.DataFrame({b: best_at(runs, b).mean() for b in budgets})
     table.columns = [str(b) for b in budgets]

@@ -50,7 +50,7 @@ def stored() -> StoredOptima:
 
 
 def settings(**changes) -> MetaGLISSettings:
-    base = dict(budget=40, n_initial=3, initial="data", delta=0.5, rbf_epsilon=1.0, seed=2, stored_points="nearest",
+    base = dict(budget=40, n_initial=3, n_stored=3, initial="data", delta=0.5, rbf_epsilon=1.0, seed=2, stored_points="nearest",
                 patience=3, min_gain=0.01, latent_share=0.5, local_step=0.05)
     return MetaGLISSettings(**{**base, **changes})
 
@@ -102,7 +102,7 @@ def test_stage_switches_follow_the_rule(embedding, stored):
     stages = np.array([res.extra[i]["stage"] for i in range(len(res.F))])
     assert list(np.unique(stages)) == [1, 2, 3] and np.all(np.diff(stages) >= 0)
     first2, first3 = opt.switches[2], opt.switches[3]
-    assert first2 == s.n_initial
+    assert first2 == s.n_stored
     # Replay the rule on the stage-2 rows: stage 3 starts at the first experiment it allows.
     stalled, used = 0, 0
     for i in range(first2, first3):

@@ -9,7 +9,7 @@ from calib.errors import BoundError, ConfigError, DataError
 from calib.validate import ValidationSettings, validate
 
 SMALL = dict(plants=4, seed=1000, budget=12, glis_budget=12, reference="de", reference_budget=600,
-             methods=("meta-glis", "glis", "stored"), n_initial=4, require_bound=False)
+             methods=("meta-glis", "glis", "stored", "meta-glis:latent"), n_initial=4, require_bound=False)
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def val(rosen_run, tmp_path_factory):
 def test_every_method_runs_on_every_plant(val):
     out, _, s = val
     final = pd.read_parquet(out / "final.parquet")
-    methods = {"de", "meta-glis", "glis", "stored", "floor[pca]"}
+    methods = {"de", "meta-glis", "glis", "stored", "meta-glis:latent", "floor[pca]"}
     assert set(final["method"]) == methods
     assert final.groupby("method").size().eq(s.plants).all()
     ev = final.set_index(["plant", "method"])["evals"]
@@ -74,7 +74,7 @@ def test_training_seed_is_refused(rosen_run, tmp_path):
 
 
 def test_too_few_plants_for_the_bound_fails_before_work(rosen_run, tmp_path):
-    with pytest.raises(BoundError, match="at least m = 185 plants"):
+    with pytest.raises(BoundError, match="at least m = 185 plants.*--no-bound"):
         validate(rosen_run["pca"], tmp_path / "v", ValidationSettings(**{**SMALL, "require_bound": True}), workers=1)
     assert not (tmp_path / "v").exists()
 
@@ -179,3 +179,36 @@ def test_a_second_validation_into_a_directory_being_written_is_refused(rosen_run
         with pytest.raises(DataError, match="another validation .* is writing"):
             validate(rosen_run["pca"], tmp_path / "v", ValidationSettings(**SMALL), workers=1)
     assert not (tmp_path / "v" / "manifest.json").exists()
+
+
+def test_the_default_meta_glis_is_staged_and_records_its_stages(val):
+    from calib.calibrate import MetaGLISSettings
+
+    out, _, _ = val
+    h = pd.read_parquet(out / "history.parquet")
+    staged = h[h["method"] == "meta-glis"]
+    n = MetaGLISSettings().n_stored
+    assert (staged[staged["eval"] < n]["stage"] == 1).all() and staged["stage"].isin([1, 2, 3]).all()
+    assert (staged.groupby("plant")["stage"].apply(lambda v: v.is_monotonic_increasing)).all()
+    # The stored-optima stage evaluates the same points as the stored-optima baseline.
+    xs = [c for c in h.columns if c.startswith("x.")]
+    for plant, rows in h.groupby("plant"):
+        first = rows[rows["method"] == "meta-glis"].sort_values("eval")[xs].to_numpy()[:n]
+        stored = rows[rows["method"] == "stored"].sort_values("eval")[xs].to_numpy()[:n]
+        np.testing.assert_array_equal(first, stored)
+    # The unstaged Meta-GLIS (meta-glis:latent) evaluates decoded points from the first one.
+    assert (h[h["method"] == "meta-glis:latent"]["stage"] == 2).all()
+
+
+def test_results_table_and_paired_comparison(val):
+    from calib.validate import results
+
+    out, _, s = val
+    table, comparisons = results(out)
+    assert list(table.columns) == ["5", "10", "12"]
+    assert {"meta-glis", "glis", "stored", "meta-glis:latent", "de"} <= set(table.index)
+    h = pd.read_parquet(out / "history.parquet")
+    at10 = h[(h["method"] == "glis") & (h["eval"] < 10)].groupby("plant")["f"].min().mean()
+    assert table.loc["glis", "10"] == pytest.approx(at10)
+    assert [c.budget for c in comparisons] == [5, 10, 12]
+    assert all(c.method == "meta-glis" and c.baseline != "de" and c.plants == s.plants for c in comparisons)
