@@ -69,8 +69,13 @@ class MetaGLISSettings:
     """A gain: the best value fell by more than this fraction of (median - best) of the values seen."""
     latent_share: float = 0.5
     """Stage 2 ends at the latest after this fraction of the experiments left after stage 1."""
-    local_step: float = 0.03
-    """Initial CMA-ES step of stage 3, a fraction of each variable's range."""
+    tell_stored: bool = True
+    """Tell the latent GLIS the encodings of the stage-1 points with the values the exact points got."""
+    local_step: float = 0.05
+    """Largest initial CMA-ES step of stage 3, a fraction of each variable's range."""
+    local_scale: float = 0.2
+    """Initial CMA-ES step of stage 3: this times the distance from the best point to the nearest
+    other evaluated point (calib.staged.local_step)."""
     local_popsize: int | None = 6
     """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
 
@@ -91,6 +96,7 @@ class MetaGLISSettings:
         check_float("min_gain", self.min_gain, 0.0, 1.0)
         check_float("latent_share", self.latent_share, 0.0, 1.0, open_low=True)
         check_float("local_step", self.local_step, 0.0, 1.0, open_low=True)
+        check_float("local_scale", self.local_scale, 0.0, 10.0, open_low=True)
         if self.local_popsize is not None:
             check_int("local_popsize", self.local_popsize, 2)
 

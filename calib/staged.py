@@ -164,6 +164,28 @@ def stored_points(embedding: Any, stored: StoredOptima, n: int | None, how: str,
     return points if n is None else points[:n]
 
 
+LOCAL_STEP_FLOOR = 1e-4
+"""Smallest initial step of stage 3, a fraction of each variable's range."""
+
+
+def local_step(X: np.ndarray, best: np.ndarray, lower: np.ndarray, upper: np.ndarray, scale: float,
+               largest: float) -> float:
+    """Initial CMA-ES step of stage 3: ``scale`` times the RMS distance per variable (box units)
+    from ``best`` to the nearest other point of ``X``, within [1e-4, ``largest``].
+
+    The right step differs 30-fold between families: the stored optima of nearby Rosenbrock
+    plants lie about 0.004 apart (a step of 0.001 improves on the best, 0.003 never does in 100
+    experiments), those of the curved family about 0.1 (0.03 is best). The distance between the
+    good points found is the local length scale both show."""
+    U = (np.asarray(X, dtype=float) - lower) / (upper - lower)
+    b = (np.asarray(best, dtype=float) - lower) / (upper - lower)
+    d = np.sqrt(np.mean((U - b) ** 2, axis=1))
+    d = d[d > 0]
+    if not len(d):
+        return float(largest)
+    return float(np.clip(scale * d.min(), LOCAL_STEP_FLOOR, largest))
+
+
 class StagedMetaGLIS(AskTellOptimizer):
     """Ask/tell Meta-GLIS in three stages (module docstring); each history row has its ``stage``
     (1, 2 or 3) and, for stages 1 and 2, the latent point ``z.*`` GLIS was told."""
@@ -239,11 +261,17 @@ class StagedMetaGLIS(AskTellOptimizer):
     def _start_local(self) -> None:
         from calib.optim import make_optimizer
 
-        ok = self.history.ok
-        start = self.history.X[int(np.argmin(np.where(ok, self.history.raw, np.inf)))] if ok.any() else None
         s = self.settings
+        ok = self.history.ok
+        start, step = None, s.local_step
+        if ok.any():
+            X = self.history.X[ok]
+            best = X[int(np.argmin(self.history.raw[ok]))]
+            start = best
+            step = local_step(X, best, self.lower, self.upper, s.local_scale, s.local_step)
+        self.local_sigma0 = step
         self._local = make_optimizer("cmaes", self.lower, self.upper, seed=self.rng, x0=start,
-                                     sigma0=s.local_step, popsize=s.local_popsize)
+                                     sigma0=step, popsize=s.local_popsize)
         self._local.set_failure_value(self.history.failure_value)
 
     # --- ask/tell ---------------------------------------------------------------------------
@@ -280,7 +308,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         if z is not None:
             columns.update({f"z.{i}": float(v) for i, v in enumerate(z)})
         raw, good, _ = self.history.add(x, value, columns=columns)
-        if z is not None:
+        if z is not None and (stage == 2 or self.settings.tell_stored):
             self._glis.tell(z, value)
         if stage == 3:
             self._local.tell(x, value)

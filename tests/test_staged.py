@@ -15,7 +15,7 @@ from calib.embed.pca import PCAEmbedding, PCASettings
 from calib.errors import ConfigError
 from calib.optim.base import run
 from calib.space import Space
-from calib.staged import StagedMetaGLIS, StageRule, parse_stages, stored_points
+from calib.staged import StagedMetaGLIS, StageRule, local_step, parse_stages, stored_points
 from calib.stored import StoredOptima
 
 C = np.array([0.62, 0.71, 0.33])
@@ -51,7 +51,7 @@ def stored() -> StoredOptima:
 
 def settings(**changes) -> MetaGLISSettings:
     base = dict(budget=40, n_initial=3, n_stored=3, initial="data", delta=0.5, rbf_epsilon=1.0, seed=2, stored_points="nearest",
-                patience=3, min_gain=0.01, latent_share=0.5, local_step=0.05)
+                patience=3, min_gain=0.01, latent_share=0.5, local_step=0.1, local_scale=1.0)
     return MetaGLISSettings(**{**base, **changes})
 
 
@@ -155,3 +155,13 @@ def test_representative_stored_points_need_no_theta(embedding, stored):
         stored_points(embedding, stored, 3, "nearest", 0, None)
     with pytest.raises(ConfigError, match="meta-dataset"):
         stored_points(embedding, StoredOptima.empty(1, 3), 3, "nearest", 0, np.array([0.5]))
+
+
+def test_local_step_is_the_distance_to_the_nearest_good_point():
+    lower, upper = np.zeros(2), np.array([1.0, 10.0])
+    X = np.array([[0.5, 5.0], [0.6, 5.0], [0.5, 7.0], [0.5, 5.0]])
+    # Nearest other point: 0.1 along the first variable, RMS per variable 0.1 / sqrt(2).
+    assert local_step(X, X[0], lower, upper, 0.5, 1.0) == pytest.approx(0.5 * 0.1 / np.sqrt(2))
+    assert local_step(X, X[0], lower, upper, 0.5, 0.01) == 0.01
+    assert local_step(X[[0, 3]], X[0], lower, upper, 0.5, 0.02) == 0.02  # no other point: the largest step
+    assert local_step(np.array([[0.5, 5.0], [0.5, 5.0 + 1e-9]]), X[0], lower, upper, 0.5, 0.02) == 1e-4
