@@ -1,6 +1,7 @@
 """Meta-GLIS: GLIS over the latent box [0, 1]^n_z through a decoder, for one new plant.
 
-Meta-GLIS is itself an ask/tell optimiser over x: ``ask()`` asks the inner GLIS for a latent
+The default Meta-GLIS runs in stages (calib.staged: stored optima, this latent search, a local
+search in x); :class:`MetaGLIS` is the latent search alone. Meta-GLIS is itself an ask/tell optimiser over x: ``ask()`` asks the inner GLIS for a latent
 point z and returns x = D(z); ``tell(x, f)`` tells GLIS the value at that z. Any other
 embedding with ``decode`` (the linear decoders, PCA) plugs in the same way.
 """
@@ -69,6 +70,12 @@ class MetaGLISSettings:
     """A gain: the best value fell by more than this fraction of (median - best) of the values seen."""
     latent_share: float = 0.5
     """Stage 2 ends at the latest after this fraction of the experiments left after stage 1."""
+    interleave: bool = True
+    """Alternate the stored points with the latent design points at the start (else all stored
+    points first)."""
+    local_patience: int = 12
+    """Stage 3 hands back to the latent search after this many local experiments in a row without
+    a gain (while the latent search has budget left)."""
     tell_stored: bool = True
     """Tell the latent GLIS the encodings of the stage-1 points with the values the exact points got."""
     local_step: float = 0.05
@@ -93,6 +100,7 @@ class MetaGLISSettings:
             raise ConfigError(f"stored_points must be 'nearest' or 'data', got {self.stored_points!r}")
         check_int("patience", self.patience, 1)
         check_int("n_stored", self.n_stored, 1)
+        check_int("local_patience", self.local_patience, 1)
         check_float("min_gain", self.min_gain, 0.0, 1.0)
         check_float("latent_share", self.latent_share, 0.0, 1.0, open_low=True)
         check_float("local_step", self.local_step, 0.0, 1.0, open_low=True)
@@ -158,7 +166,11 @@ def guarantee_lines(model_dir: str | Path, settings: MetaGLISSettings) -> list[s
     """What calibrate says about the guarantee its settings have."""
     matching, every = guarantees(model_dir, settings)
     if not every:
-        return ["no guarantee: this model has not been validated (calib validate MODEL_DIR)"]
+        from calib.bounds import minimum_validation_size
+
+        need = minimum_validation_size(0.1, 0.05)
+        return [f"no guarantee: this model has not been validated (calib validate MODEL_DIR -m {need} gives the bound "
+                f"at alpha 0.1, delta 0.05; fewer plants need --no-bound and give no bound)"]
     if not matching:
         other = every[0]["covers"]
         diff = ", ".join(f"{k}={other.get(k)!r}" for k, v in covered(settings).items() if other.get(k) != v)

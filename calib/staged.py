@@ -164,6 +164,14 @@ def stored_points(embedding: Any, stored: StoredOptima, n: int | None, how: str,
     return points if n is None else points[:n]
 
 
+def _alternate(a: int, b: int) -> list[int]:
+    """[1, 2, 1, 2, ...]: a ones and b twos, alternating while both last."""
+    out = []
+    for i in range(max(a, b)):
+        out += ([1] if i < a else []) + ([2] if i < b else [])
+    return out
+
+
 LOCAL_STEP_FLOOR = 1e-4
 """Smallest initial step of stage 3, a fraction of each variable's range."""
 
@@ -228,16 +236,26 @@ class StagedMetaGLIS(AskTellOptimizer):
             if design is not None and len(zs):
                 far = np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9
                 design = design[far]
-            z0 = np.vstack([zs] + ([] if design is None else [design]))
+            design = np.zeros((0, nz)) if design is None else design
+            # Stored points and design points alternate, so that neither a poor meta-dataset
+            # (unconverged training optima) nor a poor decoder costs the whole start.
+            kinds = _alternate(len(zs), len(design)) if settings.interleave else [1] * len(zs) + [2] * len(design)
+            order_s, order_d = iter(range(len(zs))), iter(range(len(design)))
+            z0 = [zs[next(order_s)] if k == 1 else design[next(order_d)] for k in kinds]
             self._glis = make_optimizer(
-                "glis", np.zeros(nz), np.ones(nz), seed=settings.seed, x0=z0 if len(z0) else None,
+                "glis", np.zeros(nz), np.ones(nz), seed=settings.seed, x0=np.asarray(z0) if z0 else None,
                 n_initial=len(zs) + settings.n_initial, delta=settings.delta, eps=settings.rbf_epsilon,
                 transform=settings.transform, log_offset=settings.log_offset, **glis_options,
             )
+            self._start = kinds
+        else:
+            self._start = [1] * len(self._stored_x)
         self._local = None
-        self._stage = 1 if "stored" in self.stages else 2 if "latent" in self.stages else 3
+        self._stage = self._start[0] if self._start else 2 if "latent" in self.stages else 3
         self._latent_used = 0
         self._stalled = 0
+        self._local_stalled = 0
+        self._next_stored = 0
         self._pending: deque[tuple[int, np.ndarray | None]] = deque()
         self.switches: dict[int, int] = {}
         """Stage -> index of the first experiment of that stage (for the report and the tests)."""
@@ -250,13 +268,20 @@ class StagedMetaGLIS(AskTellOptimizer):
 
     def _advance(self) -> None:
         n = len(self.history) + len(self._pending)
-        if self._stage == 1 and n >= len(self._stored_x) and len(self.stages) > 1:
+        if n < len(self._start):  # the start: stored points (1) and latent design points (2)
+            self._stage = self._start[n]
+            return
+        if self._stage == 1:
+            if len(self.stages) == 1:
+                raise ConfigError(f"the staged Meta-GLIS has only {len(self._stored_x)} stored points to propose")
             self._stage = 2 if "latent" in self.stages else 3
         if self._stage == 2 and "local" in self.stages and self.rule.latent_done(
                 self._stalled, self._latent_used, self.budget):
-            self._stage = 3
-        if self._stage == 1 and n >= len(self._stored_x):
-            raise ConfigError(f"the staged Meta-GLIS has only {len(self._stored_x)} stored points to propose")
+            self._stage, self._local_stalled = 3, 0
+        elif self._stage == 3 and "latent" in self.stages and self._local_stalled >= self.settings.local_patience \
+                and self._latent_used < self.rule.latent_cap(self.budget):
+            # The local search stalled too: back to the latent search, which may find another basin.
+            self._stage, self._stalled = 2, 0
 
     def _start_local(self) -> None:
         from calib.optim import make_optimizer
@@ -285,7 +310,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         stage = self._stage
         self.switches.setdefault(stage, len(self.history) + len(self._pending))
         if stage == 1:
-            i = len(self.history) + len(self._pending)
+            i, self._next_stored = self._next_stored, self._next_stored + 1
             z = np.asarray(self._glis.ask(), dtype=float) if self._glis is not None else None
             self._pending.append((1, z))
             return self._stored_x[i].copy()
@@ -312,8 +337,10 @@ class StagedMetaGLIS(AskTellOptimizer):
             self._glis.tell(z, value)
         if stage == 3:
             self._local.tell(x, value)
-        if stage == 2:
+        gained = good and StageRule.gained(best_before, raw, np.where(ok, self.history.raw[:-1], np.nan),
+                                           self.rule.min_gain)
+        if stage == 2 and len(self.history) > len(self._start):
             self._latent_used += 1
-            gained = good and StageRule.gained(best_before, raw, np.where(ok, self.history.raw[:-1], np.nan),
-                                               self.rule.min_gain)
             self._stalled = 0 if gained else self._stalled + 1
+        if stage == 3:
+            self._local_stalled = 0 if gained else self._local_stalled + 1

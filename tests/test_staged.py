@@ -84,37 +84,56 @@ def test_rule_ends_the_latent_stage_on_patience_or_its_share():
     assert not StageRule.gained(10.0, np.nan, values, 0.1)
 
 
+def stages_of(res) -> np.ndarray:
+    return np.array([res.extra[i]["stage"] for i in range(len(res.F))])
+
+
 def test_stage_one_evaluates_the_exact_stored_optima_nearest_first(embedding, stored):
     opt, res = staged_run(embedding, stored)
     expected = stored.ordered_for(np.array([0.5]))[:3]
-    np.testing.assert_array_equal(res.X[:3], expected)
+    # The start alternates the exact stored optima (stage 1) with the latent design (stage 2).
+    assert list(stages_of(res)[:6]) == [1, 2, 1, 2, 1, 2]
+    one = stages_of(res) == 1
+    np.testing.assert_array_equal(res.X[one], expected)
     # Not their decodings: the decoder moves each of them off the line's points.
     assert not np.allclose(embedding.decode(embedding.encode(expected)), expected)
     # The latent GLIS was told the encodings with the values the exact points got.
-    np.testing.assert_allclose(opt._glis.history.X[:3, 0], embedding.encode(expected)[:, 0])
-    np.testing.assert_array_equal(opt._glis.history.F[:3], res.F[:3])
-    assert [res.extra[i]["stage"] for i in range(3)] == [1, 1, 1]
+    np.testing.assert_allclose(opt._glis.history.X[:6][one[:6], 0], embedding.encode(expected)[:, 0])
+    np.testing.assert_array_equal(opt._glis.history.F[:6][one[:6]], res.F[:6][one[:6]])
+    # Without interleaving the stored points come first.
+    _, res = staged_run(embedding, stored, settings(interleave=False))
+    assert list(stages_of(res)[:6]) == [1, 1, 1, 2, 2, 2]
+    np.testing.assert_array_equal(res.X[:3], expected)
 
 
 def test_stage_switches_follow_the_rule(embedding, stored):
-    s = settings()
+    s = settings(local_patience=4)
     opt, res = staged_run(embedding, stored, s)
-    stages = np.array([res.extra[i]["stage"] for i in range(len(res.F))])
-    assert list(np.unique(stages)) == [1, 2, 3] and np.all(np.diff(stages) >= 0)
-    first2, first3 = opt.switches[2], opt.switches[3]
-    assert first2 == s.n_stored
-    # Replay the rule on the stage-2 rows: stage 3 starts at the first experiment it allows.
-    stalled, used = 0, 0
-    for i in range(first2, first3):
-        before = float(np.min(res.raw[:i]))
-        stalled = 0 if StageRule.gained(before, res.raw[i], res.raw[:i], s.min_gain) else stalled + 1
-        used += 1
-        assert opt.rule.latent_done(stalled, used, s.budget) == (i == first3 - 1)
+    stages = stages_of(res)
+    start = len(opt._start)  # 3 stored points and the latent design points that differ from them
+    assert {1, 2, 3} <= set(stages) and opt.switches[3] > start
+    # Replay the rule after the start: the latent stage hands over to the local one after
+    # `patience` experiments without a gain, and the local one back after `local_patience`.
+    stalled, local_stalled, used = 0, 0, 0
+    for i in range(start, len(stages) - 1):
+        gained = StageRule.gained(float(np.min(res.raw[:i])), res.raw[i], res.raw[:i], s.min_gain)
+        if stages[i] == 2:
+            used += 1
+            stalled = 0 if gained else stalled + 1
+            expected = 3 if opt.rule.latent_done(stalled, used, s.budget) else 2
+        else:
+            local_stalled = 0 if gained else local_stalled + 1
+            expected = 2 if local_stalled >= s.local_patience and used < opt.rule.latent_cap(s.budget) else 3
+        if stages[i] == 2 and expected == 3:
+            local_stalled = 0
+        if stages[i] == 3 and expected == 2:
+            stalled = 0
+        assert stages[i + 1] == expected, i
 
 
 def test_stage_three_stays_in_the_box_and_goes_below_the_latent_floor(embedding, stored):
     opt, res = staged_run(embedding, stored)
-    local = np.array([res.extra[i]["stage"] == 3 for i in range(len(res.F))])
+    local = stages_of(res) == 3
     assert np.all((res.X >= 0) & (res.X <= 1))
     before = res.raw[~local].min()
     assert before > 0.03  # the stored optima and the latent line stop short of c
