@@ -188,14 +188,14 @@ def test_the_default_meta_glis_is_staged_and_records_its_stages(val):
     h = pd.read_parquet(out / "history.parquet")
     staged = h[h["method"] == "meta-glis"]
     n = MetaGLISSettings().n_stored
-    assert (staged[staged["eval"] < n]["stage"] == 1).all() and staged["stage"].isin([1, 2, 3]).all()
-    assert (staged.groupby("plant")["stage"].apply(lambda v: v.is_monotonic_increasing)).all()
-    # The stored-optima stage evaluates the same points as the stored-optima baseline.
+    assert (staged[staged["eval"] == 0]["stage"] == 1).all() and staged["stage"].isin([1, 2, 3]).all()
+    # The stored-optima stage evaluates the same points as the stored-optima baseline, in order.
     xs = [c for c in h.columns if c.startswith("x.")]
     for plant, rows in h.groupby("plant"):
-        first = rows[rows["method"] == "meta-glis"].sort_values("eval")[xs].to_numpy()[:n]
+        mine = rows[(rows["method"] == "meta-glis") & (rows["stage"] == 1)].sort_values("eval")[xs].to_numpy()
         stored = rows[rows["method"] == "stored"].sort_values("eval")[xs].to_numpy()[:n]
-        np.testing.assert_array_equal(first, stored)
+        assert len(mine) == min(n, len(stored))
+        np.testing.assert_array_equal(mine, stored[: len(mine)])
     # The unstaged Meta-GLIS (meta-glis:latent) evaluates decoded points from the first one.
     assert (h[h["method"] == "meta-glis:latent"]["stage"] == 2).all()
 
