@@ -25,11 +25,12 @@ def test_calibrate_starts_from_the_models_training_optima(rosen_run, tmp_path):
     fam = RosenbrockFamily(3)
     stored = load_stored(rosen_run["dataset"], fam.spec)
     theta = np.array(list(saved["theta"].values()))
-    expected = stored.ordered_for(theta)[:3]
-    np.testing.assert_array_equal(history[[f"x.{n}" for n in fam.x_space.names]].to_numpy()[:3], expected)
-    assert list(history["stage"][:3]) == [1, 1, 1]
-    np.testing.assert_allclose(history[["z.0", "z.1"]].to_numpy()[:3],
-                               load_embedding(rosen_run["pca"]).encode(expected), atol=1e-12)
+    one = history[history["stage"] == 1]
+    expected = stored.ordered_for(theta)[: len(one)]
+    assert len(one) >= 3 and history["stage"].iloc[0] == 1
+    np.testing.assert_array_equal(one[[f"x.{n}" for n in fam.x_space.names]].to_numpy(), expected)
+    np.testing.assert_allclose(one[["z.0", "z.1"]].to_numpy(), load_embedding(rosen_run["pca"]).encode(expected),
+                               atol=1e-12)
 
 
 def test_calibrate_without_a_dataset_is_one_line(rosen_run, tmp_path):
