@@ -14,12 +14,23 @@ Each stage fixes what the one before cannot do:
    a search in x does.
 
 The rule that moves between stages (:class:`StageRule`, documented and measured by
-``bench/staged_ablation.py``): stage 1 runs ``n_stored`` stored points; stage 2 (starting with
-the ``n_initial`` points of the latent initial design) runs until
-``patience`` latent experiments in a row improved the best value by less than ``min_gain`` of
-the spread between the median and the best value seen, or until it has used ``latent_share``
-of the experiments left after stage 1; stage 3 runs to the end of the budget. Without a later
-stage, stage 1 runs the whole stored list (``stages='stored'`` is the stored-optima baseline).
+``bench/staged_ablation.py``): the start alternates the ``n_stored`` stored points with the
+``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
+decoder then costs half the start, not all of it); then stage 2 runs until ``patience``
+latent experiments in a row improved the best value by less than ``min_gain`` of the spread
+between the median and the best value seen, or until it has used ``latent_share`` of the
+experiments left after the stored points; stage 3 then runs, and hands back to stage 2 after
+``local_patience`` local experiments in a row without a gain while stage 2 has budget left.
+Without a later stage, stage 1 runs the whole stored list (``stages='stored'`` is the
+stored-optima baseline).
+
+Measured (bench/staged_ablation.py, 30 held-out plants, budgets 5-100): no fixed choice of
+stages wins on every family. Where the training optima are converged (Rosenbrock, DE with
+100,000 experiments) stored+local is never worse than the stored optima; where they are not
+(20,000 experiments) the latent search alone is best and the local stage useless; on the curved
+family stored+local and the latent search trade places. The default (all three, alternating) is
+within a few tenths of a percent of the best alternative on converged Rosenbrock, but worse
+than the latent search alone on the short-trained one.
 """
 
 from __future__ import annotations
