@@ -166,6 +166,9 @@ class Calibration:
         th = None if theta is None else _theta_vector(family, theta)
         if settings is None:
             settings = session_settings(model_dir, {}, theta_known=th is not None)
+        if settings.stages != "latent":
+            raise ConfigError(f"an external session runs the latent Meta-GLIS only (stages 'latent'), got stages "
+                              f"{settings.stages!r}")
         if settings.initial == "nearest" and th is None:
             raise ConfigError("initial design 'nearest' needs the plant's theta; pass theta or use initial 'data'")
         if th is not None:
@@ -487,6 +490,12 @@ def session_settings(model_dir: str | Path, changes: Mapping[str, Any], *, theta
     base = asdict(model_settings(model_dir))
     changes = dict(changes)
     changes.setdefault("initial", "nearest" if theta_known else "data")
+    # A session replays MetaGLIS, the latent search alone; the staged default (calib.staged) is
+    # not replayed yet, so the session's settings say what it runs (and which bounds cover it).
+    changes.setdefault("stages", "latent")
+    if changes["stages"] != "latent":
+        raise ConfigError(f"an external session runs the latent Meta-GLIS only (stages 'latent'), got stages "
+                          f"{changes['stages']!r}")
     return settings_from_mapping(MetaGLISSettings, {**base, **changes}, owner="meta-glis")
 
 

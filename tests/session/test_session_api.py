@@ -22,7 +22,9 @@ THETA = FAMILY.sample_theta(1, seed=99)[0]
 
 
 def settings(initial: str = "data", budget: int = 9) -> MetaGLISSettings:
-    return MetaGLISSettings(budget=budget, n_initial=3, initial=initial, delta=0.1, rbf_epsilon=1.0, seed=4)
+    # A session runs the latent Meta-GLIS alone (the staged default is not replayed yet).
+    return MetaGLISSettings(budget=budget, n_initial=3, initial=initial, delta=0.1, rbf_epsilon=1.0, seed=4,
+                            stages="latent")
 
 
 def internal(rosen_run, s: MetaGLISSettings) -> pd.DataFrame:

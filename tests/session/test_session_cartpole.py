@@ -51,7 +51,7 @@ def test_twenty_cli_rounds_ask_what_calibrate_asks_internally(cart_model, stand_
 
     # The same plant calibrated by calib itself, same model and seed.
     internal = tmp_path / "internal"
-    calib(["calibrate", cart_model["model"], "-o", internal, "--budget", ROUNDS,
+    calib(["calibrate", cart_model["model"], "-o", internal, "--budget", ROUNDS, "--stages", "latent",
            "--theta-vector", ",".join(repr(float(v)) for v in theta)])
     h = pd.read_parquet(internal / "history.parquet")
     x_cols = [f"x.{n}" for n in family.x_space.names]
