@@ -54,8 +54,11 @@ class MetaGLISSettings:
     """tau of the 'log' transform as a fraction of (median f - min f)."""
     seed: int = 0
     """Seed of the initial design and the acquisition search."""
-    stages: str = "stored+latent+local"
-    """What Meta-GLIS runs, in order (calib.staged): 'stored' the exact best points of training
+    stages: str = "latent"
+    """What Meta-GLIS runs, in order (calib.staged). The default stays the latent search alone:
+    the staged 'stored+latent+local' is better on converged Rosenbrock and the curved family
+    but worse on a short-trained Rosenbrock set (calib.staged), and external sessions replay
+    only the latent search. 'stored' the exact best points of training
     plants, their encodings then being the latent GLIS's initial design; 'latent' GLIS in the
     latent space; 'local' CMA-ES in x from the best point. 'latent' alone is calib's Meta-GLIS
     before the stages (initial design from ``initial``, decoded)."""

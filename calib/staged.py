@@ -28,9 +28,10 @@ Measured (bench/staged_ablation.py, 30 held-out plants, budgets 5-100): no fixed
 stages wins on every family. Where the training optima are converged (Rosenbrock, DE with
 100,000 experiments) stored+local is never worse than the stored optima; where they are not
 (20,000 experiments) the latent search alone is best and the local stage useless; on the curved
-family stored+local and the latent search trade places. The default (all three, alternating) is
+family stored+local and the latent search trade places. All three, alternating, is
 within a few tenths of a percent of the best alternative on converged Rosenbrock, but worse
-than the latent search alone on the short-trained one.
+than the latent search alone on the short-trained one, so MetaGLISSettings keeps the latent
+search alone as its default.
 """
 
 from __future__ import annotations

@@ -50,7 +50,8 @@ def stored() -> StoredOptima:
 
 
 def settings(**changes) -> MetaGLISSettings:
-    base = dict(budget=40, n_initial=3, n_stored=3, initial="data", delta=0.5, rbf_epsilon=1.0, seed=2, stored_points="nearest",
+    base = dict(stages="stored+latent+local", budget=40, n_initial=3, n_stored=3, initial="data", delta=0.5,
+                rbf_epsilon=1.0, seed=2, stored_points="nearest",
                 patience=3, min_gain=0.01, latent_share=0.5, local_step=0.1, local_scale=1.0)
     return MetaGLISSettings(**{**base, **changes})
 

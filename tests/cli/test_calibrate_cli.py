@@ -15,7 +15,7 @@ runner = CliRunner()
 def test_calibrate_starts_from_the_models_training_optima(rosen_run, tmp_path):
     out = tmp_path / "cal"
     result = runner.invoke(app, ["calibrate", str(rosen_run["pca"]), "-o", str(out), "--budget", "7",
-                                 "--n-initial", "3", "--theta", "A=100"])
+                                 "--n-initial", "3", "--theta", "A=100", "--stages", "stored+latent+local"])
     assert result.exit_code == 0, result.output
     history = pd.read_parquet(out / "history.parquet")
     saved = json.loads((out / "result.json").read_text())

@@ -9,7 +9,7 @@ from calib.errors import BoundError, ConfigError, DataError
 from calib.validate import ValidationSettings, validate
 
 SMALL = dict(plants=4, seed=1000, budget=12, glis_budget=12, reference="de", reference_budget=600,
-             methods=("meta-glis", "glis", "stored", "meta-glis:latent"), n_initial=4, require_bound=False)
+             methods=("meta-glis", "glis", "stored", "meta-glis:stored+latent+local"), n_initial=4, require_bound=False)
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def val(rosen_run, tmp_path_factory):
 def test_every_method_runs_on_every_plant(val):
     out, _, s = val
     final = pd.read_parquet(out / "final.parquet")
-    methods = {"de", "meta-glis", "glis", "stored", "meta-glis:latent", "floor[pca]"}
+    methods = {"de", "meta-glis", "glis", "stored", "meta-glis:stored+latent+local", "floor[pca]"}
     assert set(final["method"]) == methods
     assert final.groupby("method").size().eq(s.plants).all()
     ev = final.set_index(["plant", "method"])["evals"]
@@ -181,23 +181,23 @@ def test_a_second_validation_into_a_directory_being_written_is_refused(rosen_run
     assert not (tmp_path / "v" / "manifest.json").exists()
 
 
-def test_the_default_meta_glis_is_staged_and_records_its_stages(val):
+def test_the_staged_meta_glis_records_its_stages(val):
     from calib.calibrate import MetaGLISSettings
 
     out, _, _ = val
     h = pd.read_parquet(out / "history.parquet")
-    staged = h[h["method"] == "meta-glis"]
+    staged = h[h["method"] == "meta-glis:stored+latent+local"]
     n = MetaGLISSettings().n_stored
     assert (staged[staged["eval"] == 0]["stage"] == 1).all() and staged["stage"].isin([1, 2, 3]).all()
     # The stored-optima stage evaluates the same points as the stored-optima baseline, in order.
     xs = [c for c in h.columns if c.startswith("x.")]
     for plant, rows in h.groupby("plant"):
-        mine = rows[(rows["method"] == "meta-glis") & (rows["stage"] == 1)].sort_values("eval")[xs].to_numpy()
+        mine = rows[(rows["method"] == "meta-glis:stored+latent+local") & (rows["stage"] == 1)].sort_values("eval")[xs].to_numpy()
         stored = rows[rows["method"] == "stored"].sort_values("eval")[xs].to_numpy()[:n]
         assert len(mine) == min(n, len(stored))
         np.testing.assert_array_equal(mine, stored[: len(mine)])
-    # The unstaged Meta-GLIS (meta-glis:latent) evaluates decoded points from the first one.
-    assert (h[h["method"] == "meta-glis:latent"]["stage"] == 2).all()
+    # The default Meta-GLIS is the latent search alone: decoded points from the first one.
+    assert (h[h["method"] == "meta-glis"]["stage"] == 2).all()
 
 
 def test_results_table_and_paired_comparison(val):
@@ -206,7 +206,7 @@ def test_results_table_and_paired_comparison(val):
     out, _, s = val
     table, comparisons = results(out)
     assert list(table.columns) == ["5", "10", "12"]
-    assert {"meta-glis", "glis", "stored", "meta-glis:latent", "de"} <= set(table.index)
+    assert {"meta-glis", "glis", "stored", "meta-glis:stored+latent+local", "de"} <= set(table.index)
     h = pd.read_parquet(out / "history.parquet")
     at10 = h[(h["method"] == "glis") & (h["eval"] < 10)].groupby("plant")["f"].min().mean()
     assert table.loc["glis", "10"] == pytest.approx(at10)
