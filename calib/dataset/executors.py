@@ -270,8 +270,11 @@ class DaskExecutor:
                 env=dict(THREAD_ENV),
                 silence_logs=40,  # logging.ERROR: a killed worker is reported by us, once
             )
-            with cluster, Client(cluster) as client:
-                yield client
+            try:
+                with Client(cluster) as client:
+                    yield client
+            finally:
+                _close_cluster(cluster)
 
     def run(self, tasks: Iterable[Any], fn: Callable[[Any], Any] = run_plant,
             key: Callable[[Any], int] = _instance,
@@ -344,3 +347,24 @@ def run_tasks(tasks: list[Any], fn: Callable[[Any], Any], key: Callable[[Any], i
                 yield item[0], item[1]
     finally:
         runner.close()  # stops the workers now if the caller leaves early
+
+
+CLOSE_TIMEOUT = 30.0
+"""Seconds a local Dask cluster may take to close before its worker processes are killed."""
+
+
+def _close_cluster(cluster: Any) -> None:
+    """Close a local cluster; kill worker processes that do not exit in time.
+
+    After a worker was killed, distributed 2024.1 can wait forever joining the restarted worker
+    process when the cluster closes (seen in the lowest-version CI suite), which would hang the
+    sweep after all its plants were saved.
+    """
+    import multiprocessing
+
+    try:
+        cluster.close(timeout=CLOSE_TIMEOUT)
+    except TimeoutError:
+        for child in multiprocessing.active_children():
+            if "Dask Worker" in child.name:
+                child.kill()
