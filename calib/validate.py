@@ -164,8 +164,10 @@ def _meta_glis(ctx: Context, embedding: Any, paper: bool = False, stages: str | 
     (``paper``) exactly as the paper has it: GLIS in the latent space from a Latin hypercube, on f."""
     settings = ctx.settings.calibration(ctx.seed)
     if paper:
+        # The paper's GLIS keeps its fixed RBF width: calib's leave-one-out width is not theirs.
         settings = replace(settings, initial="lhs", transform="none", stages="latent")
-    elif stages is not None:
+        return meta_glis(embedding, settings, ctx.stored, ctx.theta, eps_selection="fixed")
+    if stages is not None:
         settings = replace(settings, stages=stages)
     return meta_glis(embedding, settings, ctx.stored, ctx.theta)
 

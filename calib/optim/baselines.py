@@ -8,6 +8,8 @@ point and stops the scipy loop when the evaluation budget is spent.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -244,8 +246,10 @@ class DifferentialEvolution(DrivenOptimizer):
         budget below two generations of the population shrinks the population instead."""
         popsize = max(1, min(self.settings.popsize, budget // (2 * self.dim)))
         if popsize * self.dim < 5:
+            # scipy's DE needs a population of at least 5, run for at least two generations.
+            needed = 2 * self.dim * math.ceil(5 / self.dim)
             raise ConfigError(f"budget {budget} is too small for DE in {self.dim} dimensions "
-                              f"(needs >= {2 * max(5, self.dim)})")
+                              f"(needs >= {needed}: two generations of a population of at least 5)")
         self._scipy(lambda X_t: evaluate(np.asarray(X_t).T), popsize, budget // (popsize * self.dim) + 1, batch=True)
 
     def _scipy(self, fun: Callable, popsize: int, maxiter: int, batch: bool) -> None:

@@ -132,6 +132,26 @@ def test_de_batch_path_evaluates_whole_generations_and_converges():
     assert set(sizes) == {15} and sum(sizes) >= 30
 
 
+@pytest.mark.parametrize("dim", [1, 2, 3, 4])
+def test_de_too_small_budget_names_the_budget_that_works(dim):
+    import re
+
+    from calib.errors import ConfigError
+
+    lower, upper = np.zeros(dim), np.ones(dim)
+
+    def batch(X):
+        return np.sum(X ** 2, axis=1)
+
+    with pytest.raises(ConfigError, match="too small for DE") as err:
+        make_optimizer("de", lower, upper, seed=0).drive_batch(batch, 2)
+    needed = int(re.search(r"needs >= (\d+)", str(err.value)).group(1))
+    # The budget the message names is accepted, and one less is refused: the message tells the truth.
+    make_optimizer("de", lower, upper, seed=0).drive_batch(batch, needed)
+    with pytest.raises(ConfigError, match=f"budget {needed - 1} is too small"):
+        make_optimizer("de", lower, upper, seed=0).drive_batch(batch, needed - 1)
+
+
 def test_cmaes_starts_at_the_mean_of_x0():
     pts = np.array([[0.0, 1.0, 2.5], [0.4, 3.0, 2.7]])
     opt = build("cmaes", seed=0, x0=pts, sigma0=1e-4)

@@ -212,3 +212,20 @@ def test_results_table_and_paired_comparison(val):
     assert table.loc["glis", "10"] == pytest.approx(at10)
     assert [c.budget for c in comparisons] == [5, 10, 12]
     assert all(c.method == "meta-glis" and c.baseline != "de" and c.plants == s.plants for c in comparisons)
+
+
+def test_the_papers_meta_glis_keeps_the_fixed_rbf_width_and_calibs_the_leave_one_out(rosen_run):
+    from calib.problems import resolve_family
+    from calib.stored import load_stored
+    from calib.validate import METHODS, Context, _load_embedding
+
+    family = resolve_family({"name": "rosenbrock", "options": {"n": 3}})
+    from calib.calibrate import MetaGLISSettings
+
+    settings = ValidationSettings(**{**SMALL, "methods": ("meta-glis", "meta-glis-lhs")}).with_calibration(MetaGLISSettings())
+    stored = load_stored(rosen_run["dataset"], family.spec)
+    ctx = Context(family, family.theta_space.lower, settings, 0, _load_embedding(rosen_run["pca"]), stored)
+    paper = METHODS["meta-glis-lhs"][0](ctx)._glis.settings
+    ours = METHODS["meta-glis"][0](ctx)._glis.settings
+    assert (paper.eps_selection, paper.transform) == ("fixed", "none")
+    assert (ours.eps_selection, ours.transform) == ("loo", "log")
