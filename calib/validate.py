@@ -468,7 +468,9 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
 
     out = store.run_dir
     parts = store.parts
-    key = fingerprint({"settings": settings.to_dict(), "spec": spec, "model": str(model_dir.resolve()), "thetas": thetas.tolist()})
+    from calib.problems.contained import identity
+
+    key = fingerprint({"settings": settings.to_dict(), "spec": identity(spec), "model": str(model_dir.resolve()), "thetas": thetas.tolist()})
     model_sha = _model_sha256(model_dir)
     manifest_path = out / "manifest.json"
     if manifest_path.is_file():

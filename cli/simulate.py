@@ -52,7 +52,7 @@ def simulate(
     theta_file: Annotated[Optional[Path], typer.Option("--theta-file", help="JSON file with the plant parameters theta.")] = None,
     theta_set: Annotated[Optional[list[str]], typer.Option("--theta", help="Set one plant parameter, name=value (repeatable).")] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the measurement noise and the disturbance (>= 0).")] = 0,
-    timeout: Annotated[Optional[float], typer.Option("--timeout", min=0.001, help="Seconds the experiment may take before it is stopped (TOML families; overrides [experiment] timeout).")] = None,
+    timeout: Annotated[Optional[float], typer.Option("--timeout", min=0.001, help="Seconds the experiment may take before it is stopped (same as -p timeout=S; overrides a TOML [experiment] timeout). Default: derived from the experiment's measured speed.")] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Run directory to write.")] = Path("simulation"),
     fmt: Annotated[str, typer.Option("--format", help="Trajectory file format: csv or parquet.")] = "csv",
 ) -> None:

@@ -45,3 +45,13 @@ def test_timing_calibrate_and_show(tmp_path, monkeypatch):
     assert data["c_it"] > 0 and data["experiments"] >= 3
     res = runner.invoke(app, ["timing", "show"])
     assert res.exit_code == 0 and str(target) in res.output
+
+
+def test_simulate_stops_a_cartpole_experiment_past_its_timeout_in_one_line(tmp_path):
+    # The built-in family runs in a child process too: a deadline shorter than its start-up
+    # experiment stops it, and the user reads one line, exit status 1, nothing written.
+    out = tmp_path / "sim"
+    res = runner.invoke(app, ["simulate", *FAST, "--timeout", "0.001", "--out", str(out)])
+    assert res.exit_code == 1
+    assert res.output.strip().splitlines() == ["experiment failed: timeout: cartpole gave no result within 0.001 s; the experiment was stopped"]
+    assert not (out / "cost.json").exists()

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 
 from calib.errors import DataError
 from calib.manifest import MANIFEST, DirLock, read_manifest, temp_file, write_manifest
+from calib.problems.contained import identity
 
 JOURNAL = "journal.jsonl"
 LOCK = DirLock.NAME
@@ -112,9 +113,12 @@ class RunStore:
             old_part["plan"] = {k: v for k, v in dict(old_part["plan"]).items() if k != "source"}
             compared = {**new, "plan": {k: v for k, v in new["plan"].items() if k != "source"}}
             # Likewise an FMU is identified by its checksum: a moved checkout is the same sweep.
+            # And how experiments run (their timeout, a child process or not) is not what they compute.
             for part in (old_part, compared):
                 if "fmu_sha256" in part["problem"]:
                     part["problem"] = {k: v for k, v in dict(part["problem"]).items() if k != "fmu"}
+                if isinstance(part["problem"].get("spec"), Mapping):
+                    part["problem"] = {**part["problem"], "spec": identity(part["problem"]["spec"])}
             # Datasets of calib versions that did not record the optimiser's defaults are
             # compared on the options they name, as those versions did.
             if "optimizer_settings" not in old_part["settings"]:

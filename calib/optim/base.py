@@ -110,7 +110,9 @@ def experiment(call: Callable[[], Any], retries: int = RETRIES) -> Outcome:
         except TRANSIENT as err:
             if attempts <= retries:
                 continue
-            return Outcome(math.nan, False, f"{err.reason}: {err}", {}, time.perf_counter() - t0, attempts)
+            said = str(err)
+            reason = said if said.startswith(f"{err.reason}:") else f"{err.reason}: {said}"
+            return Outcome(math.nan, False, reason, {}, time.perf_counter() - t0, attempts)
         except Exception as err:  # noqa: BLE001 - a failed experiment is data, with its reason
             return Outcome(math.nan, False, f"{type(err).__name__}: {err}", {}, time.perf_counter() - t0, attempts)
         raw, ok, reason = as_outcome(value)

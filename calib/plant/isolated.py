@@ -111,6 +111,13 @@ class IsolatedWorker:
         if ready != "ready":  # pragma: no cover - the protocol's first reply
             raise SimulationError(f"the experiment process of {self.label} did not start: {ready!r}", fmu=self.label)
 
+    def ensure_started(self) -> None:
+        """Start the child unless it runs (after a death, a new one): its start-up is no call's time."""
+        if self._proc is None or self._proc.poll() is not None:
+            if self._proc is not None:
+                self._kill()
+            self._start()
+
     def close(self) -> None:
         """Stop the child (it is restarted by the next call)."""
         if self._finalizer is not None:
@@ -134,10 +141,7 @@ class IsolatedWorker:
 
         Exceptions raised there are raised here (CalibError subclasses keep their class).
         """
-        if self._proc is None or self._proc.poll() is not None:
-            if self._proc is not None:
-                self._kill()
-            self._start()
+        self.ensure_started()
         proc = self._proc
         started = time.monotonic()
         deadline = None if timeout is None else started + float(timeout)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import ctypes
 import difflib
-import hashlib
 import itertools
 import os
 import shutil
@@ -30,6 +29,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from calib.errors import FMUError, SimulationError
+from calib.manifest import sha256_file
 
 _REAL_TYPES = ("Real", "Float64")
 _STATUS2 = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
@@ -238,14 +238,6 @@ def fmu_provenance(path: str | os.PathLike) -> dict[str, str]:
     return {}
 
 
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 # Extraction is shared per process (and by forked children): (resolved path, mtime, size) -> folder.
 _EXTRACTED: dict[tuple[str, int, int], str] = {}
 
@@ -381,7 +373,7 @@ class FMUPlant:
         if not self.step_size > 0:
             raise FMUError(f"step_size must be positive seconds, got {self.step_size!r}")
         self.instance_name = instance_name
-        self.checksum = file_sha256(self.path)
+        self.checksum = sha256_file(self.path)
         """sha256 of the .fmu file, for run manifests."""
         self.provenance = fmu_provenance(self.path)
         """calib's build record (source_sha256, toolchain_sha256, versions); {} for other FMUs."""

@@ -74,8 +74,12 @@ def resolve_family(spec: str | Mapping[str, Any], options: Mapping[str, Any] | N
         options = {**dict(spec.get("options", {})), **dict(options or {})}
         spec = str(spec["name"])
     options = dict(options or {})
-    if spec in BUILTINS:
-        return _call_factory(_load_factory(BUILTINS[spec]), options, spec)
+    if spec in BUILTINS or (":" in spec and not spec.endswith(".toml")):
+        from calib.problems.contained import contain, operational_options
+
+        timeout, isolate = operational_options(options, spec)
+        target = BUILTINS.get(spec, spec)
+        return contain(_call_factory(_load_factory(target), options, spec), spec, timeout, isolate)
     if spec.endswith(".toml"):
         path = Path(spec)
         if not path.is_file():
@@ -83,8 +87,6 @@ def resolve_family(spec: str | Mapping[str, Any], options: Mapping[str, Any] | N
         from calib.problems.toml_family import family_from_toml
 
         return family_from_toml(path, **options)
-    if ":" in spec:
-        return _call_factory(_load_factory(spec), options, spec)
     raise ConfigError(
         f"unknown problem {spec!r}; use one of {sorted(BUILTINS)}, a TOML file, or 'package.module:factory'"
     )

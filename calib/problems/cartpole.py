@@ -319,6 +319,18 @@ class CartPoleFamily(BaseFamily):
                 self._timing = load_timing(kappa=o["kappa"], path=o["timing_file"])
         return self._timing
 
+    def warm(self) -> None:
+        """Load what the first experiment needs (a child process running the experiments calls
+        this before its first one, so the imports and the FMU's loading are no experiment's time)."""
+        import control  # noqa: F401 - the observer design (seconds of imports)
+
+        import calib.control.mpc  # noqa: F401
+        import calib.loop  # noqa: F401
+
+        self.timing  # noqa: B018 - reads the timing file once
+        self.model()
+        self.plant(self.nominal)
+
     def model(self):
         """The plant's CasADi model, saved beside the FMU by the FMU build."""
         if self._model is None:

@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 from calib.errors import ConfigError
+from calib.problems.base import BaseFamily
 
 PROBE_TIMEOUT = 30.0
 """Seconds the speed probe of an FMU (the first call of a family without a set timeout) may take."""
@@ -17,6 +18,25 @@ def default_timeout(T_exp: float, seconds_per_second: float) -> float:
     ``seconds_per_second`` (measured) and the controller at most one more second per second
     (a slower step stops the experiment as too slow to compute)."""
     return 30.0 + 20.0 * T_exp * (1.0 + max(0.0, seconds_per_second))
+
+
+class TomlFileFamily(BaseFamily):
+    """What a family read from a TOML file is to the rest of calib: its spec is the file and the
+    options, and a copy sent elsewhere drops its live FMU, child process and compiled model."""
+
+    path: Any
+    options: dict[str, Any]
+
+    @property
+    def spec(self) -> dict[str, Any]:
+        return {"name": str(self.path), "options": dict(self.options)}
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_plant"] = None
+        state["_worker"] = None
+        state.pop("_model", None)
+        return state
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> dict:

@@ -70,13 +70,14 @@ import numpy as np
 from calib.errors import ConfigError, FMUError
 from calib.problems.toml_common import (  # noqa: F401 - PROBE_TIMEOUT, default_timeout: public here too
     PROBE_TIMEOUT,
+    TomlFileFamily,
     _check_keys,
     _name_list,
     _number,
     _profile,
     default_timeout,
 )
-from calib.problems.base import CRASH_VALUE, BaseFamily, Evaluation
+from calib.problems.base import CRASH_VALUE, Evaluation
 from calib.space import Space, Variable
 
 # "sweep" belongs to `calib dataset` (calib.dataset.sweep_section), which reads it from the same file.
@@ -107,7 +108,7 @@ def _x_variables(outputs, states) -> list[tuple[Variable, float]]:
     return items
 
 
-class TomlFamily(BaseFamily):
+class TomlFamily(TomlFileFamily):
     """An MPC calibration family over a user's FMU, described by a TOML file."""
 
     failure_value = CRASH_VALUE
@@ -292,16 +293,7 @@ class TomlFamily(BaseFamily):
 
         return load_casadi_model(self.casadi_path)
 
-    @property
-    def spec(self) -> dict[str, Any]:
-        return {"name": str(self.path), "options": dict(self.options)}
 
-    def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        state["_plant"] = None
-        state["_worker"] = None
-        state.pop("_model", None)
-        return state
 
     @property
     def timing(self):

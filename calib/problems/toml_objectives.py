@@ -54,8 +54,8 @@ from typing import Any
 import numpy as np
 
 from calib.errors import ConfigError, FMUError, SimulationError
-from calib.problems.base import BaseFamily, Evaluation
-from calib.problems.toml_common import PROBE_TIMEOUT, _check_keys, _name_list, _number, _profile, default_timeout
+from calib.problems.base import Evaluation
+from calib.problems.toml_common import PROBE_TIMEOUT, TomlFileFamily, _check_keys, _name_list, _number, _profile, default_timeout
 from calib.space import Space, Variable
 
 KINDS = ("mpc", "tracking", "fit")
@@ -70,7 +70,7 @@ FAILURE_VALUE = 1e3
 """Value told to optimisers for a run that failed (the FMU crashed, or gave NaN)."""
 
 
-class ParameterFamily(BaseFamily):
+class ParameterFamily(TomlFileFamily):
     """A family whose x are FMU parameters, scored by tracking or by a fit to measured data."""
 
     failure_value = FAILURE_VALUE
@@ -239,15 +239,7 @@ class ParameterFamily(BaseFamily):
     def fmu_path(self) -> Path:
         return self.plant_config.fmu
 
-    @property
-    def spec(self) -> dict[str, Any]:
-        return {"name": str(self.path), "options": dict(self.options)}
 
-    def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        state["_plant"] = None
-        state["_worker"] = None
-        return state
 
     # -- one run ---------------------------------------------------------------------------------
 

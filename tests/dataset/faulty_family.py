@@ -7,7 +7,7 @@ file in ``marker_dir`` remembers the attempt); 4 a segfault; 5 experiments with 
 a SimulationError (a failed experiment, recorded as data); 6 returns NaN for x[0] > 0.5; 7 raises on the 4th experiment of the plant; 8 raises while a
 file ``broken`` exists in ``marker_dir``,
 the worker process exits (a fault the user fixes between runs); 9 the FMU cannot load (FMUError:
-a configuration error, the command stops).
+a configuration error, the command stops); 10 the experiment hangs; 11 the process aborts (SIGABRT).
 ``delay`` seconds are slept per experiment, to make plants last long enough to interrupt.
 """
 
@@ -32,7 +32,7 @@ class FaultyFamily(BaseFamily):
         self.marker_dir = marker_dir
         self.delay = float(delay)
         self._calls: dict[float, int] = {}
-        self.theta_space = Space((Variable("mode", 0.0, 9.0), Variable("a", -1.0, 1.0)))
+        self.theta_space = Space((Variable("mode", 0.0, 11.0), Variable("a", -1.0, 1.0)))
         self.x_space = Space((Variable("x1", -1.0, 1.0), Variable("x2", -1.0, 1.0)))
         self.failure_value = 99.0
 
@@ -57,6 +57,10 @@ class FaultyFamily(BaseFamily):
             ctypes.string_at(0)
         if mode == 8 and (Path(self.marker_dir) / "broken").exists():
             os._exit(1)
+        if mode == 10:
+            time.sleep(3600)
+        if mode == 11:
+            os.abort()
         if mode == 9:
             raise FMUError("faulty.fmu has no binary for this platform")
         if mode == 7:

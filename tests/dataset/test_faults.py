@@ -23,7 +23,9 @@ SETTINGS = SweepSettings(optimizer="random", budget=12, keep=5, retries=1)
 
 
 def _faulty(marker_dir, delay=0.0):
-    return {"name": "faulty_family:make", "options": {"marker_dir": str(marker_dir), "delay": delay}}
+    # In calib's own worker processes (isolate=false): these tests are about the pool surviving a
+    # worker that dies. Contained experiments (the default) are tests/dataset/test_contained.py.
+    return {"name": "faulty_family:make", "options": {"marker_dir": str(marker_dir), "delay": delay, "isolate": False}}
 
 
 def _check_rows(data: pd.DataFrame, instances: list[int]) -> None:
@@ -253,7 +255,7 @@ def test_retry_failed_reruns_only_the_failed_plants_once_the_cause_is_fixed(tmp_
     plan = write_plan(tmp_path / "plan.csv", [(0, 0.1), (8, 0.2), (0, -0.3)])
     (tmp_path / "broken").write_text("")
     out = tmp_path / "run"
-    args = ["dataset", "--problem", "faulty_family:make", "--problem-option", f"marker_dir={tmp_path}",
+    args = ["dataset", "--problem", "faulty_family:make", "--problem-option", f"marker_dir={tmp_path}", "-p", "isolate=false",
             "--plan", "table", "--plan-file", str(plan), "--optimizer", "random", "--budget", "12", "-k", "5",
             "--workers", "1", "-o", str(out)]
     runner = CliRunner()

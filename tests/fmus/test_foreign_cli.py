@@ -145,7 +145,7 @@ def test_dataset_exits_non_zero_when_every_plant_failed(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(faulty), os.environ.get("PYTHONPATH", "")]))
     plan = tmp_path / "plan.csv"
     plan.write_text("mode,a\n1,0.1\n1,0.2\n")
-    res = runner.invoke(app, ["dataset", "--problem", "faulty_family:make", "--plan", "table", "--plan-file", str(plan),
+    res = runner.invoke(app, ["dataset", "--problem", "faulty_family:make", "-p", "isolate=false", "--plan", "table", "--plan-file", str(plan),
                               "--optimizer", "random", "--budget", "3", "-k", "2", "--workers", "2",
                               "--retries", "0", "-o", str(tmp_path / "ds")])
     assert res.exit_code == 1, res.output

@@ -123,7 +123,8 @@ def faulty_model(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(here), os.environ.get("PYTHONPATH", "")]))
     from faulty_family import write_plan
 
-    spec = {"name": "faulty_family:make", "options": {"marker_dir": str(tmp_path), "delay": 0.0}}
+    # isolate=false: the test is about a validation surviving a worker process that dies.
+    spec = {"name": "faulty_family:make", "options": {"marker_dir": str(tmp_path), "delay": 0.0, "isolate": False}}
     plan = write_plan(tmp_path / "plan.csv", [(0, 0.1), (0, -0.3), (0, 0.5), (0, 0.7)])
     run_sweep(spec, tmp_path / "data", plan="table", plan_file=plan, workers=1,
               settings=SweepSettings(optimizer="random", budget=12, keep=5))
