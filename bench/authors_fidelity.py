@@ -56,6 +56,8 @@ def run_one(args: tuple[dict, dict, int]) -> dict:
     return {
         "id": config["id"], "stop": c["stop_reason"] or None, "stop_time": c["stop_time"], "J": J, "J_calc": c["J_calc"],
         "detail": c["stop_detail"], "it_median": c["osqp_iterations_median"], "it_max": c["osqp_iterations_max"],
+        # The worst step against the deadline: how far a compute-time outcome is from flipping.
+        "worst_ms": 1e3 * c["worst_compute_time"], "limit_ms": 1e3 * family.settings.compute_limit * family.sample_time(config["x"]),
         "seconds": time.perf_counter() - t0,
     }
 
@@ -100,10 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         rows = [run_one(j) for j in jobs]
 
     print(f"options: {options}, seed {args.seed}")
-    head = f"{'config':15s} {'authors':28s} {'J':>7s} | {'calib':28s} {'J':>7s} {'it med/max':>11s} | agree"
+    head = (f"{'config':15s} {'authors':28s} {'J':>7s} | {'calib':28s} {'J':>7s} {'it med/max':>11s} "
+            f"{'worst/limit ms':>15s} | agree")
     print(head)
     print("-" * len(head))
     tally = {"machine-independent": [0, 0], "compute-time in theirs": [0, 0], "good": [0, 0]}
+    errors: list[float] = []
     for ref, got in zip(configs, rows):
         ok = agrees(ref, got)
         group = "good" if not ref["id"].startswith("rand") else (
@@ -111,12 +115,17 @@ def main(argv: list[str] | None = None) -> int:
         tally[group][0] += ok
         tally[group][1] += 1
         print(f"{ref['id']:15s} {_outcome(ref['stop'], ref['stop_time'] or 0):28s} {ref['J']:7.3f} | "
-              f"{_outcome(got['stop'], got['stop_time']):28s} {got['J']:7.3f} {got['it_median']:5.0f}/{got['it_max']:<5d} | "
+              f"{_outcome(got['stop'], got['stop_time']):28s} {got['J']:7.3f} {got['it_median']:5.0f}/{got['it_max']:<5d} "
+              f"{got['worst_ms']:7.2f}/{got['limit_ms']:<7.1f} | "
               f"{'yes' if ok else 'NO'}{'' if group == 'machine-independent' else ' *'}")
+        if ref["stop"] is None and got["stop"] is None:
+            errors.append(abs(got["J"] - ref["J"]))
     print("-" * len(head))
     for group, (ok, n) in tally.items():
         if n:
             print(f"{group}: {ok}/{n} agree")
+    if errors:
+        print(f"|J - theirs| where neither stops: mean {np.mean(errors):.3f}, max {np.max(errors):.3f} over {len(errors)}")
     print("* not among the 16 machine-independent configurations")
     if args.json:
         args.json.write_text(json.dumps({"options": options, "rows": rows}, indent=1))

@@ -142,10 +142,18 @@ class Profile:
     c_it: float | None = None
 
 
-AUTHORS_RHO_INTERVAL = 100
-"""Fixed adaptive-rho interval of the authors profile. OSQP 0.6.7 chose 25 or 50 from measured
-time; OSQP 1.x needs more iterations than 0.6.7 at the same interval (rand_18 at 50: median 375,
-max 2925 against 225, 1375), and at 100 comes closest to 0.6.7's counts (300 / 550)."""
+AUTHORS_RHO_INTERVAL = 25
+"""Fixed adaptive-rho interval of the authors profile: the one OSQP 0.6.7 picked on pyMPC's QP.
+
+0.6.7 sets the interval once, in the first solve that runs for 0.4 x its setup time, to that
+iteration count rounded to a multiple of 25 (at least 25). On pyMPC's QP the setup (scaling and
+one factorisation) costs 7 to 40 iterations, so the rule gives 25: 50 of 66 setups of the 22
+configurations of tests/data/authors_configs.json on a loaded machine, 50 or 75 in 10 (timing
+noise), and 6 not set until a later solve. Their recorded outcomes for rand_06 (J 0.579), rand_07
+(compute-time stop at 0.60 s) and rand_10 (QP failure at 17.29 s) come out of their code at 25
+and at none of 50, 75, 100. Against their J, interval 25 brings calib's mean error over the 14
+configurations that run to the end from 0.077 to 0.029 and its largest from 0.52 to 0.083
+(bench/authors_fidelity.py)."""
 AUTHORS_C0 = 360e-6
 """Per-step time of the authors' loop (Kalman update, pyMPC's vector updates, OSQP call), s."""
 AUTHORS_C_IT = 25.6e-9
@@ -163,7 +171,7 @@ EXPERIMENT_PROFILES = {
         disturbance_std=1e-4, discretisation="euler", decoding="authors", first_input="cold_start",
         accept_inaccurate=False, noise_stream="authors", formulation="pympc",
         # OSQP 0.6.7's defaults as pyMPC left them; 0.6.7 picked the adaptive-rho interval from
-        # measured time, a fixed one keeps calib's runs reproducible.
+        # measured time, the fixed one it picked (AUTHORS_RHO_INTERVAL) keeps runs reproducible.
         osqp={"alpha": 1.6, "check_termination": 25, "warm_start": "previous", "adaptive_rho_interval": AUTHORS_RHO_INTERVAL},
         c0=AUTHORS_C0, c_it=AUTHORS_C_IT,
     ),

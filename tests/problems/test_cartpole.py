@@ -157,15 +157,29 @@ def test_untimed_cold_start_is_not_capped_at_the_deadline():
     assert res.cost["stop_reason"] == "" and res.iterations.max() < 61
 
 
+def test_authors_profile_adapts_rho_at_the_interval_osqp_067_picked():
+    # OSQP 0.6.7 picked its adaptive-rho interval from measured time: 25 on pyMPC's QP. rand_06
+    # is where it shows first: over 5 s their loop gives J 1.616 at interval 25 and 1.135 at a
+    # fixed 100 (the profile's interval before), and over 40 s 0.583 (recorded: 0.579) and 0.080.
+    short = {run["adaptive_rho_interval"]: run for run in AUTHORS["short_runs"]["runs"] if run["id"] == "rand_06"}
+    fam = CartPoleFamily(profile="authors", T_exp=short[25]["T_exp"])
+    assert fam.osqp.adaptive_rho_interval == 25
+    res = fam.experiment(np.array(AUTHORS_BY_ID["rand_06"]["x"]), np.array(AUTHORS["theta"]), AUTHORS["seed"])
+    assert res.cost["stop_reason"] == "", res.cost["stop_detail"]
+    J = math.log(res.cost["J_perf"])
+    assert abs(J - short[25]["J"]) <= 0.15 < abs(J - short[100]["J"])
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("config", ["rand_00", "rand_09", "rand_10", "rand_12", "good_Np60_Ts20", "warm"])
+@pytest.mark.parametrize("config", ["rand_00", "rand_06", "rand_09", "rand_12", "good_Np60_Ts20", "warm"])
 def test_authors_profile_reproduces_their_outcome(config):
     """Full 40 s experiments: their stop (reason and time) or, where none, their J within 0.3.
 
     One configuration per cause found (bench/authors_fidelity.py runs all 22): rand_00 kept its
-    cart only with pyMPC's QP; rand_09 loses the pole at 0.69 s in both; rand_10's QP ends
-    'solved inaccurate' at 17.29 s in theirs (with their noise stream and inaccurate = failure);
-    the rest run to the end.
+    cart only with pyMPC's QP; rand_06 gets their J only at OSQP 0.6.7's adaptive-rho interval
+    (0.50 against 0.579; 0.06 at 100); rand_09 loses the pole at 0.69 s in both; the rest run to
+    the end. rand_10 (their QP 'solved inaccurate' at 17.29 s) is not among them: their loop
+    fails there only at interval 25, where OSQP 1.x needs 2950 iterations, not 4000.
     """
     ref = AUTHORS_BY_ID[config]
     fam = CartPoleFamily(profile="authors")
