@@ -8,7 +8,17 @@ and two good ones). Each is run through calib's cart-pole family (by default und
 
 The four configurations that stop on compute time in their loop (rand_02, 07, 13, 16) depend on
 the machine; they are shown, compared through the profile's timing model, and counted apart from
-the 16 whose outcome does not depend on the machine.
+the 16 whose outcome does not depend on the machine. "worst/limit" is the slowest step in the
+timing model against the 2 Ts deadline: a compute-time outcome with the two close is a knife edge.
+
+Two of the 16 depend on the machine too. Their own loop (pendulum_MPC_sim.py and pyMPC with
+their package versions, transcribed with numba left out and this thread's CPU time for their
+wall clock), run here at the interval OSQP 0.6.7 picks (25), needs 725 iterations in one step of rand_04 (44 ms modelled against 32) and 2950 at
+12.84 s in rand_15 (131 ms against 60), so it stops on compute time where their record shows
+none; the record needs a machine 1.4x (rand_04) and 2.2x (rand_15) faster, while their rand_07
+stop at 0.60 s needs one at most 1.28x faster. Through the same timing model their loop stops
+where calib does: rand_04 at 2.80 s (525 iterations, 32.02 ms modelled; 31.1 ms measured there,
+its first measured overrun is at 24.13 s), rand_15 at 12.84 s.
 
     python bench/authors_fidelity.py                         # profile=authors, all 22
     python bench/authors_fidelity.py -o profile=calib -o disturbance_std=1e-4   # calib's own loop
