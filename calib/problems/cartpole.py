@@ -146,15 +146,16 @@ AUTHORS_RHO_INTERVAL = 25
 """Fixed adaptive-rho interval of the authors profile: the one OSQP 0.6.7 picked on pyMPC's QP.
 
 0.6.7 sets the interval once, in the first solve that runs for 0.4 x its setup time, to that
-iteration count rounded to a multiple of 25 (at least 25). On pyMPC's QP the setup (scaling and
-one factorisation) costs 7 to 40 iterations, so the rule gives 25: 50 of 66 setups of the 22
-configurations of tests/data/authors_configs.json on a loaded machine, 50 or 75 in 10 (timing
-noise), and 6 not set until a later solve. Their recorded outcomes for rand_06 (J 0.579), rand_07
-(compute-time stop at 0.60 s) and rand_10 (QP failure at 17.29 s) come out of their loop, run
-here, at 25 and at none of 50, 75, 100. Against their J, 25 brings calib's mean error over the 14
-configurations that run to the end from 0.077 (at the 100 used before) to 0.029 and its largest
-from 0.52 to 0.083 (bench/authors_fidelity.py). rand_10 is the exception: its failure needs a
-4000-iteration step that OSQP 1.x at 25 does not reach (2950)."""
+iteration count rounded to the nearest multiple of 25 (at least 25). On pyMPC's QP 0.4 x the setup
+time (scaling and one factorisation) is the time of 7 to 39 iterations (median 10, under 37.5 in
+21 of the 22 configurations of tests/data/authors_configs.json), so the rule gives 25: in 50 of 66
+setups on a loaded machine; 50 or 75 in 10 (timing noise); 6 left it unset until a later solve.
+Their recorded outcomes for rand_06 (J 0.579), rand_07 (compute-time stop at 0.60 s) and rand_10
+(QP failure at 17.29 s) come out of their loop, run here, at 25 and at none of 50, 75, 100.
+Against their J, 25 brings calib's mean error over the 14 configurations that run to the end from
+0.077 (at the 100 used before) to 0.029 and its largest from 0.52 to 0.083
+(bench/authors_fidelity.py). rand_10 is the exception: its failure needs a 4000-iteration step
+that OSQP 1.x at 25 does not reach (2950 at the same step)."""
 AUTHORS_C0 = 360e-6
 """Per-step time of the authors' loop (Kalman update, pyMPC's vector updates, OSQP call), s."""
 AUTHORS_C_IT = 25.6e-9
