@@ -2,7 +2,11 @@
 
 meta-dataset (GLIS per training plant) -> 3-D autoencoder -> Meta-GLIS on new plants against
 GLIS in x (from a Latin hypercube and warm-started at the authors' theta_o optimum) -> the
-performance gaps -> an HTML report. Every stage writes a run directory under ``out``; running
+performance gaps and the bound of Theorem 1 -> an HTML report.
+
+The demo's guarantee is at a level that fits its size: alpha = 0.3, delta = 0.05 needs m = 21
+validation plants (calib.bounds.minimum_validation_size), where the paper's alpha = 0.1 needs
+185, more than a demo of a few minutes can run. Every stage writes a run directory under ``out``; running
 the demo again in the same directory resumes where it stopped.
 """
 
@@ -35,17 +39,31 @@ class DemoSettings:
     """Rank weight lambda of the autoencoder loss (the paper's MPC value)."""
     epochs: int = 1500
     """Autoencoder epoch cap (early stopping usually ends sooner)."""
-    test_plants: int = 5
-    """New plants calibrated by every method."""
+    test_plants: int = 21
+    """New plants calibrated by every method (m of the bound: at least
+    minimum_validation_size(alpha, delta), else the demo says it has no bound)."""
     budget: int = 30
     """Experiments per new plant and method."""
     n_initial: int = 6
     """Initial latent points of Meta-GLIS."""
     seed: int = 0
     """Seed of the training sweep; the test plants use seed + 1000."""
+    alpha: float = 0.3
+    """The guarantee holds for at least 1 - alpha of new plants (the paper: 0.1)..."""
+    delta: float = 0.05
+    """...with probability at least 1 - delta over the validation plants."""
+
+    @property
+    def bounded(self) -> bool:
+        """Whether the test plants are enough for the bound at (alpha, delta)."""
+        from calib.bounds import minimum_validation_size
+
+        return self.test_plants >= minimum_validation_size(self.alpha, self.delta)
 
 
-SMOKE = DemoSettings(train_plants=3, train_budget=12, T_exp=2.0, epochs=30, test_plants=2, budget=6, n_initial=3)
+SMOKE = DemoSettings(train_plants=3, train_budget=12, T_exp=2.0, epochs=30, test_plants=5, budget=6, n_initial=3,
+                     alpha=0.5, delta=0.2)
+"""Tiny sizes for CI; 5 plants give a bound only at the loose level alpha = 0.5, delta = 0.2."""
 
 
 def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, workers: int | None = None,
@@ -69,7 +87,7 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
     run_sweep(problem, out / "dataset", n=s.train_plants, seed=s.seed, workers=workers,
               settings=SweepSettings(optimizer="glis", budget=s.train_budget, keep=s.train_budget,
                                      optimizer_options={"delta": 0.5, "eps": 0.5}),
-              progress=progress("meta-dataset plants", s.train_plants) if progress else None)
+              progress=progress("meta-dataset experiments", s.train_plants * s.train_budget) if progress else None)
 
     if s.transfer:
         from calib.dataset.transfer import transfer_optima
@@ -86,18 +104,20 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
         train(out / "dataset", model, kind="autoencoder", calibration=calibration,
               settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed})
 
-    log(f"[3/4] {s.test_plants} new plants: Meta-GLIS vs GLIS in x, {s.budget} experiments each")
+    log(f"[3/4] {s.test_plants} new plants: Meta-GLIS vs GLIS in x, {s.budget} experiments each"
+        + (f"; bound at alpha = {s.alpha}, delta = {s.delta}" if s.bounded else ""))
     vs = ValidationSettings(
-        plants=s.test_plants, seed=s.seed + 1000, reference="glis", reference_budget=s.budget,
-        methods=("meta-glis", "glis-warm"), require_bound=False,
+        plants=s.test_plants, seed=s.seed + 1000, alpha=s.alpha, delta=s.delta, reference="glis",
+        reference_budget=s.budget, methods=("meta-glis", "glis-warm"), require_bound=s.bounded,
     )
-    tick = progress("validation plants", s.test_plants) if progress else None
+    tick = progress("validation experiments", None) if progress else None
     validate(model, out / "validation", vs, workers=workers,
-             progress=(lambda done, total: tick(done)) if tick else None)
+             progress=(lambda done, total: tick(done, total)) if tick else None)
 
     log("[4/4] report")
     rep = render_report(out, out / "report.html", title="calib demo: cart-pole MPC calibration")
     summary = summarise(out / "validation", s.budget)
+    summary["guarantee"] = guarantee(out / "validation", "meta-glis vs glis", s)
     summary["report"] = str(rep.path)
     write_json(out / "summary.json", summary)
     return summary
@@ -113,6 +133,35 @@ def summarise(validation_dir: Path, budget: int) -> dict[str, Any]:
             "plants": int(len(wide))}
 
 
+def guarantee(validation_dir: Path, comparison: str, s: DemoSettings) -> dict[str, Any]:
+    """The bound of one comparison as the validation wrote it, with the levels it holds at."""
+    import json
+
+    from calib.bounds import minimum_validation_size
+
+    entry = json.loads((validation_dir / "bounds.json").read_text()).get(comparison) or {}
+    return {"comparison": comparison, "alpha": s.alpha, "delta": s.delta, "m": s.test_plants,
+            "needs_m": minimum_validation_size(s.alpha, s.delta), "budget": s.budget,
+            "bound": entry.get("bound"), "error": entry.get("error")}
+
+
+def guarantee_line(g: dict[str, Any]) -> str:
+    """The demo's guarantee in words, labelled with its (demo-sized) level."""
+    level = (f"alpha = {g['alpha']:g}, delta = {g['delta']:g}, a level that fits the demo's m = {g['m']} plants; "
+             "the paper's alpha = 0.1 needs m >= 185")
+    b = g.get("bound")
+    if not b:
+        return (f"No guarantee: {g['m']} validation plants are too few for the bound at alpha = {g['alpha']:g}, "
+                f"delta = {g['delta']:g} (it needs m >= {g['needs_m']}).")
+    psi = b["bound"]
+    # Psi = (J_meta - J_glis) / |J_glis|: a bound on it bounds Meta-GLIS's J relative to GLIS's.
+    outcome = (f"reaches a J at most {psi:.1%} of |J| above that of GLIS in x" if psi >= 0 else
+               f"reaches a J at least {-psi:.1%} of |J| below that of GLIS in x")
+    return (f"Guarantee ({level}): with probability {1 - g['delta']:.0%}, on at least {1 - g['alpha']:.0%} of new plants "
+            f"of this family Meta-GLIS {outcome}, both with {g['budget']} experiments "
+            f"(Psi_(k*) = {psi:+.4g}, k* = {b['k_star']} of m = {b['m']}).")
+
+
 def summary_lines(summary: dict[str, Any]) -> list[str]:
     m = summary["mean_best_J"]
     lines = [
@@ -124,6 +173,8 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
         f"failed experiments: {sum(summary['failed_experiments'].values())}",
         f"report: {summary['report']}",
     ]
+    if "guarantee" in summary:
+        lines.append(guarantee_line(summary["guarantee"]))
     return lines
 
 

@@ -264,12 +264,13 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
     else:
         stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
     ctx = Context(family, theta, settings, seed, _load_embedding(task["model_dir"]), stored)
+    beat = _Experiments(task.get("progress_file", ""))
     if settings.reference == "glis":
         # GLIS in x as the reference gets the same settings as the "glis" method would.
-        frames = [_run(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis")]
+        frames = [_run(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis", beat)]
     else:
         frames = [_run(_optimizer(settings.reference, family.x_space, seed), family, theta, settings.reference_budget,
-                       seed, settings.reference)]
+                       seed, settings.reference, beat)]
     for name in settings.methods:
         variant = _staged_variant(name)
         builder, which = METHODS[name] if variant is None else (
@@ -279,18 +280,18 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
             raise DataError(f"method {name!r} needs the training dataset, which the model does not name")
         if name == "stored" or variant == "stored":
             budget = min(budget, len(stored))
-        frames.append(_run(builder(ctx), family, theta, budget, seed, name))
+        frames.append(_run(builder(ctx), family, theta, budget, seed, name, beat))
     for how, path, label in extra_searches(settings.extra_models):
         emb = _load_embedding(path)
         if how == LATENT_PREFIX:
             # Another latent space is compared by its search alone (the stages add the same
             # stored optima and local search to any of them).
-            frames.append(_run(_meta_glis(ctx, emb, stages="latent"), family, theta, settings.budget, seed, label))
+            frames.append(_run(_meta_glis(ctx, emb, stages="latent"), family, theta, settings.budget, seed, label, beat))
             continue
         budget = settings.floor_budget if how == "floor" else settings.budget
         latent = LatentFamily(family, emb)
         frame = _run(_optimizer("de" if how == "floor" else how, latent.x_space, seed), latent, theta, budget, seed,
-                     label)
+                     label, beat)
         Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
         X = emb.decode(Z)
         frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
@@ -369,10 +370,49 @@ def _optimizer(name: str, space: Space, seed: int):
     return make_optimizer(name, space.lower, space.upper, seed=seed)
 
 
-def _run(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, label: str) -> pd.DataFrame:
+class _Experiments:
+    """Experiments a plant has run over all its methods, reported through the sweep's heartbeat
+    file (live progress only: the driver reads it between finished plants)."""
+
+    def __init__(self, path: str):
+        from calib.dataset.task import Heartbeat
+
+        self.before, self._beat = 0, Heartbeat(path)
+        self._beat(0)
+
+    def __call__(self, n: int) -> None:
+        """``n`` experiments of the method running now."""
+        self._beat(self.before + n)
+
+    def finished(self, n: int) -> None:
+        self.before += n
+        self._beat(self.before)
+
+
+def planned_experiments(settings: ValidationSettings, stored: int) -> int:
+    """Experiments one plant runs over the reference, the methods and the extra searches, when
+    none stops early; ``stored`` is the number of training plants' stored optima."""
+    total = int(settings.reference_budget)
+    for name in settings.methods:
+        variant = _staged_variant(name)
+        which = "budget" if variant is not None else METHODS[name][1]
+        budget = 1 if which == "one" else int(getattr(settings, which))
+        if name == "stored" or variant == "stored":
+            budget = min(budget, stored)
+        total += budget
+    for how, _, _ in extra_searches(settings.extra_models):
+        total += int(settings.floor_budget if how == "floor" else settings.budget)
+    return total
+
+
+def _run(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, label: str,
+         beat: _Experiments | None = None) -> pd.DataFrame:
     """One method on one plant through the evaluation driver, as history rows."""
     t0 = time.perf_counter()
-    frame = history_frame(drive(opt, family, theta, budget, seed=seed), family.x_space.names, label)
+    result = drive(opt, family, theta, budget, seed=seed, progress=beat)
+    if beat:
+        beat.finished(len(result.F))
+    frame = history_frame(result, family.x_space.names, label)
     frame["method_seconds"] = time.perf_counter() - t0
     if len(frame) > KEEP_ALL_ROWS:
         # A reference run of 200,000 experiments would store 30 MB per plant: keep the experiments
@@ -403,6 +443,9 @@ def validate(
     thetas: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a validation and write it to ``out_dir``; returns the bounds.
+
+    ``progress(done, total)`` counts experiments over all plants and methods (finished plants and
+    those in flight), called as plants finish and about once a second while they run.
 
     Plants run on ``workers`` local processes, or on a Dask cluster (``scheduler`` address or
     ``dask_workers`` local workers; the model and dataset directories must be readable there).
@@ -502,18 +545,31 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
     plants.to_parquet(out / "plants.parquet", index=False)
 
     todo = [i for i in range(settings.plants) if not (parts / f"plant-{i:05d}.parquet").is_file()]
+    live = store.progress_dir()
     tasks = [
         {"plant": i, "theta": thetas[i].tolist(), "spec": spec, "settings": settings.to_dict(), "model_dir": str(model_dir),
-         "dataset_dir": None if dataset_dir is None else str(dataset_dir)}
+         "dataset_dir": None if dataset_dir is None else str(dataset_dir), "progress_file": str(live / f"plant-{i}")}
         for i in todo
     ]
+    # Progress counts experiments (a plant of a cart-pole validation runs for minutes): finished
+    # plants count their planned experiments, plants in flight what their heartbeat file says.
+    caps = any(m == "stored" or _staged_variant(m) == "stored" for m in settings.methods)
+    per_plant = planned_experiments(settings, len(load_stored(dataset_dir, spec)) if caps and dataset_dir else 0)
+    total = settings.plants * per_plant
     done = settings.plants - len(todo)
-    if progress:
-        progress(done, settings.plants)
+
+    def report() -> None:
+        if progress:
+            from calib.dataset.sweep import _running
+
+            progress(min(done * per_plant + _running(live), total), total)
+
+    report()
     crashed: dict[int, str] = {}
     for task, frame in run_tasks(tasks, run_plant, _plant_number, workers=workers, scheduler=scheduler,
-                                 dask_workers=dask_workers):
+                                 dask_workers=dask_workers, on_tick=report):
         plant = int(task["plant"])
+        Path(task["progress_file"]).unlink(missing_ok=True)
         if isinstance(frame, Crash):
             crashed[plant] = frame.reason
             store.append({"event": "crashed", "instance": plant, "reason": frame.reason})
@@ -526,8 +582,7 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
         store.append({"event": "plant", "instance": plant, "rows": int(len(frame)),
                       "failed_evaluations": int((~frame["ok"].astype(bool)).sum())})
         done += 1
-        if progress:
-            progress(done, settings.plants)
+        report()
     if crashed:
         first = min(crashed)
         raise DataError(

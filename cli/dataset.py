@@ -67,19 +67,21 @@ def dataset(
         optimizer_options=defaults.get("optimizer_options", {}),
     )
     with progress_bar() as bar:
-        task = bar.add_task("plants", total=None, status="")
+        task = bar.add_task("experiments", total=None, status="")
 
         first = [True]
 
         def show(state) -> None:
+            # Experiments, not plants: a plant of hundreds of closed-loop experiments takes
+            # minutes, its experiments seconds.
             if first[0]:  # plants from earlier sessions must not count towards the speed (ETA)
-                bar.reset(task, total=state.total, completed=state.done)
+                bar.reset(task, total=state.experiments_total, completed=state.experiments)
                 first[0] = False
             bar.update(
                 task,
-                total=state.total,
-                completed=state.completed,
-                status=f"done {state.done}  failed {state.failed}  {state.rate:,.1f} exp/s",
+                total=state.experiments_total,
+                completed=state.experiments,
+                status=f"plants {state.done}/{state.total}  failed {state.failed}  {state.rate:,.1f} exp/s",
             )
 
         summary = run_sweep(

@@ -21,12 +21,16 @@ def demo(
 
     settings = SMOKE if smoke else DemoSettings()
     with progress_bar() as bar:
-        def progress(label: str, total: int):
+        def progress(label: str, total: int | None):
             task = bar.add_task(label, total=total, status="")
 
-            def tick(done: Any) -> None:
-                completed = getattr(done, "done", done)
-                bar.update(task, completed=completed, status=_status(done))
+            def tick(done: Any, total: int | None = None) -> None:
+                # A sweep's state counts experiments (plants x budget); the others pass numbers.
+                if hasattr(done, "experiments"):
+                    total, done_n = done.experiments_total, done.experiments
+                else:
+                    done_n = done
+                bar.update(task, completed=done_n, total=total, status=_status(done))
             return tick
 
         summary = run_demo(out, settings, workers=workers or None, log=bar.console.print if bar.console else typer.echo,

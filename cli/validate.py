@@ -53,10 +53,10 @@ def validate(
         stages=stages, extra_models=tuple(extra_model or ()), require_bound=not no_bound,
     )
     with progress_bar() as bar:
-        task = bar.add_task("validation plants", total=plants, status="")
+        task = bar.add_task("validation experiments", total=None, status=f"{plants} plants")
         bounds = run_validation(model_dir, out, settings, dataset_dir=dataset, workers=workers or None,
                                 scheduler=scheduler, dask_workers=dask_workers,
-                                progress=lambda done, total: bar.update(task, completed=done))
+                                progress=lambda done, total: bar.update(task, completed=done, total=total))
     for name, entry in bounds.items():
         b = entry["bound"]
         if b is None:

@@ -328,15 +328,21 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, dask
 
 
 def run_tasks(tasks: list[Any], fn: Callable[[Any], Any], key: Callable[[Any], int], *, workers: int | None = None,
-              scheduler: str | None = None, dask_workers: int | None = None) -> Iterator[tuple[Any, Any]]:
+              scheduler: str | None = None, dask_workers: int | None = None,
+              on_tick: Callable[[], None] | None = None) -> Iterator[tuple[Any, Any]]:
     """Yield (task, fn(task) or a Crash) as tasks finish: in this process when one worker
-    suffices (no pool to start), else on a local pool that survives a dying worker, or on Dask."""
+    suffices (no pool to start), else on a local pool that survives a dying worker, or on Dask.
+
+    ``on_tick()`` is called about every ``TICK`` seconds while tasks run (to refresh a progress
+    display from the workers' heartbeat files); in this process it runs on a timer thread."""
     distributed = scheduler is not None or dask_workers is not None
     if not distributed:
         workers = os.cpu_count() or 1 if workers is None or workers <= 0 else workers
         if workers == 1 or len(tasks) <= 1:
             for task in tasks:
-                yield task, fn(task)
+                with _ticking(on_tick):
+                    outcome = fn(task)
+                yield task, outcome
             return
         workers = min(workers, len(tasks))
     executor = make_executor(workers=None if distributed else workers, scheduler=scheduler, dask_workers=dask_workers)
@@ -345,8 +351,33 @@ def run_tasks(tasks: list[Any], fn: Callable[[Any], Any], key: Callable[[Any], i
         for item in runner:
             if item is not None:
                 yield item[0], item[1]
+            elif on_tick is not None:
+                on_tick()
     finally:
         runner.close()  # stops the workers now if the caller leaves early
+
+
+@contextlib.contextmanager
+def _ticking(on_tick: Callable[[], None] | None) -> Iterator[None]:
+    """Call ``on_tick`` every TICK seconds on a daemon thread while the body runs."""
+    if on_tick is None:
+        yield
+        return
+    import threading
+
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(TICK):
+            on_tick()
+
+    thread = threading.Thread(target=loop, name="calib-progress-tick", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 CLOSE_TIMEOUT = 30.0

@@ -109,6 +109,15 @@ class SweepProgress:
         """Plants done plus the finished fraction of the ones in flight (for a smooth bar and ETA)."""
         return self.done + min(self.running / max(self.budget, 1), self.total - self.done)
 
+    @property
+    def experiments(self) -> int:
+        """Experiments done: the budget of every finished plant plus those of plants in flight."""
+        return self.done * self.budget + min(self.running, (self.total - self.done) * self.budget)
+
+    @property
+    def experiments_total(self) -> int:
+        return self.total * self.budget
+
 
 @dataclass
 class SweepSummary:

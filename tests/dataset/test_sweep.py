@@ -80,9 +80,12 @@ def test_resume_redoes_only_missing_plants_and_matches(reference, tmp_path):
     (store.parts / part_name(gone[0])).unlink()
     assert sorted(store.finished()) == sorted(set(range(5)) - set(gone))
     seen = []
-    summary = run_sweep(PROBLEM, out, n=5, seed=3, settings=SETTINGS, workers=1, progress=lambda s: seen.append(s.done))
+    summary = run_sweep(PROBLEM, out, n=5, seed=3, settings=SETTINGS, workers=1,
+                        progress=lambda s: seen.append((s.done, s.experiments, s.experiments_total)))
     assert summary.resumed == 3 and summary.done == 5
-    assert seen[0] == 3 and seen[-1] == 5 and sorted(set(seen)) == [3, 4, 5]
+    assert seen[0][0] == 3 and seen[-1][0] == 5 and sorted({d for d, _, _ in seen}) == [3, 4, 5]
+    # The display counts experiments: the resumed plants' budgets first, all 5 x 1500 at the end.
+    assert seen[0][1:] == (3 * 1500, 5 * 1500) and seen[-1][1:] == (5 * 1500, 5 * 1500)
     pd.testing.assert_frame_equal(load_dataset(out), data)
     assert sorted(store.finished()) == [0, 1, 2, 3, 4]
 

@@ -230,3 +230,22 @@ def test_the_papers_meta_glis_keeps_the_fixed_rbf_width_and_calibs_the_leave_one
     ours = METHODS["meta-glis"][0](ctx)._glis.settings
     assert (paper.eps_selection, paper.transform) == ("fixed", "none")
     assert (ours.eps_selection, ours.transform) == ("loo", "log")
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_progress_counts_experiments_of_every_method(rosen_run, tmp_path, workers):
+    # In this process (one worker) and on a pool, the progress total is the plants' experiments
+    # over the reference, the methods (each at its own budget) and an extra latent search, and the
+    # last call reports all of them done.
+    seen = []
+    s = ValidationSettings(plants=2, seed=1000, budget=12, glis_budget=10, reference="de", reference_budget=300,
+                           methods=("meta-glis", "glis", "stored"), n_initial=4, require_bound=False,
+                           extra_models=(f"nelder-mead={rosen_run['pca']}",))
+    validate(rosen_run["pca"], tmp_path / "v", s, workers=workers, progress=lambda done, total: seen.append((done, total)))
+    final = pd.read_parquet(tmp_path / "v" / "final.parquet")
+    per_plant = 300 + 12 + 10 + 12 + 12
+    assert final.groupby("plant")["evals"].sum().tolist() == [per_plant, per_plant]
+    assert {total for _, total in seen} == {2 * per_plant}
+    assert seen[0] == (0, 2 * per_plant) and seen[-1] == (2 * per_plant, 2 * per_plant)
+    done = [d for d, _ in seen]
+    assert done == sorted(done)
