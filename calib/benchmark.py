@@ -283,8 +283,11 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
     return table
 
 
-def results_table(validation_dir: str | Path, budgets: tuple[int, ...]) -> dict[str, Any]:
-    """Per method: median and mean relative error against the reference at each budget."""
+def results_table(validation_dir: str | Path, budgets: tuple[int, ...], seed: int = 0) -> dict[str, Any]:
+    """Per method: median and mean relative error against the reference at each budget; and
+    ``comparisons``: each method against the best other method at each budget, paired over
+    plants (:func:`calib.compare.all_against_best_baseline`; the reference is never a baseline)."""
+    from calib.compare import all_against_best_baseline, comparisons_dict
     from calib.manifest import read_manifest
 
     vdir = Path(validation_dir)
@@ -312,7 +315,10 @@ def results_table(validation_dir: str | Path, budgets: tuple[int, ...]) -> dict[
         row["evals"] = int(h.groupby("plant")["eval"].size().median())
         row["seconds_per_plant"] = float(h.groupby("plant")["method_seconds"].first().mean())
         rows[str(method)] = row
-    return {"reference": reference, "reference_mean_best": float(ref_best.mean()), "methods": rows}
+    runs = history[history["method"] != reference]
+    comparisons = all_against_best_baseline(runs, budgets, methods=list(rows), seed=seed)
+    return {"reference": reference, "reference_mean_best": float(ref_best.mean()), "methods": rows,
+            "comparisons": comparisons_dict(comparisons)}
 
 
 def format_table(table: Mapping[str, Any]) -> str:
@@ -330,6 +336,13 @@ def format_table(table: Mapping[str, Any]) -> str:
             v = row.get(c)
             cells.append(("-" if v is None else (f"{v:.4%}" if c.startswith("median_rel") else f"{v:.5g}")).rjust(22))
         lines.append(name.ljust(24) + "".join(cells))
+    if table.get("comparisons"):
+        from calib.compare import format_comparisons, from_dict
+
+        lines += ["", "each method against the best other method at each budget (paired over plants: "
+                      "best value of the method - of the other, lower is better; better/worse only where the "
+                      "95 % bootstrap interval excludes 0; W/T/L: plants won, tied, lost):",
+                  format_comparisons([from_dict(c) for c in table["comparisons"]], with_method=True)]
     return "\n".join(lines)
 
 

@@ -38,6 +38,8 @@ class PairedComparison:
     """Plants where the method is strictly lower than the baseline."""
     ties: int
     losses: int
+    median_difference: float = float("nan")
+    """Median over plants of best(method) - best(baseline) (the interval is the mean's)."""
 
     @property
     def verdict(self) -> str:
@@ -79,6 +81,7 @@ def paired(method: np.ndarray, baseline: np.ndarray, *, names: tuple[str, str], 
         method=names[0], baseline=names[1], budget=int(budget), plants=int(d.size),
         mean_difference=float(d.mean()) if d.size else float("nan"), low=low, high=high,
         wins=int((d < 0).sum()), ties=int((d == 0).sum()), losses=int((d > 0).sum()),
+        median_difference=float(np.median(d)) if d.size else float("nan"),
     )
 
 
@@ -111,15 +114,35 @@ def against_best_baseline(history: pd.DataFrame, method: str, budgets: Sequence[
     return out
 
 
-def format_comparisons(rows: Sequence[PairedComparison]) -> str:
-    """The comparisons as aligned text, one line per budget (W/T/L: wins, ties, losses)."""
-    lines = [f"{'budget':>6}  {'against':<22} {'mean diff':>10}  {'95 % interval':<24} {'W/T/L':>9}  verdict"]
+def all_against_best_baseline(history: pd.DataFrame, budgets: Sequence[int],
+                              methods: Sequence[str] | None = None, seed: int = 0) -> list[PairedComparison]:
+    """:func:`against_best_baseline` for every method of ``history`` (or ``methods``), each
+    against the best of the others at each budget, rows grouped by method."""
+    names = list(methods) if methods is not None else [str(m) for m in pd.unique(history["method"])]
+    return [r for m in names for r in against_best_baseline(history, m, budgets, seed=seed)]
+
+
+def format_comparisons(rows: Sequence[PairedComparison], with_method: bool = False) -> str:
+    """The comparisons as aligned text, one line per budget (W/T/L: wins, ties, losses), with a
+    first column naming the method when ``with_method``."""
+    width = max([len(r.method) for r in rows] + [6]) + 2 if with_method else 0
+    head = "method".ljust(width) if with_method else ""
+    lines = [head + f"{'budget':>6}  {'against':<22} {'mean diff':>10} {'median diff':>11}  {'95 % interval':<24} "
+             f"{'W/T/L':>9}  verdict"]
     for r in rows:
         interval = f"[{r.low:.4g}, {r.high:.4g}]"
         wtl = f"{r.wins}/{r.ties}/{r.losses}"
-        lines.append(f"{r.budget:>6}  {r.baseline:<22} {r.mean_difference:>10.4g}  {interval:<24} {wtl:>9}  {r.verdict}")
+        name = r.method.ljust(width) if with_method else ""
+        lines.append(name + f"{r.budget:>6}  {r.baseline:<22} {r.mean_difference:>10.4g} {r.median_difference:>11.4g}  "
+                     f"{interval:<24} {wtl:>9}  {r.verdict}")
     return "\n".join(lines)
 
 
 def comparisons_dict(rows: Sequence[PairedComparison]) -> list[Mapping[str, Any]]:
     return [r.to_dict() for r in rows]
+
+
+def from_dict(d: Mapping[str, Any]) -> PairedComparison:
+    """A comparison read back from :func:`comparisons_dict` (e.g. a benchmark's results.json)."""
+    fields = {k: d[k] for k in PairedComparison.__dataclass_fields__ if k in d}
+    return PairedComparison(**fields)

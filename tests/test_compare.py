@@ -54,3 +54,20 @@ def test_against_best_baseline_picks_the_best_other_method_per_budget():
     assert all(r.verdict == "better" and r.wins == 12 and r.mean_difference == pytest.approx(-1.0) for r in rows)
     text = format_comparisons(rows)
     assert "stored" in text.splitlines()[1] and text.splitlines()[1].endswith("better")
+
+
+def test_every_method_against_the_best_of_the_others_with_median_and_round_trip():
+    from calib.compare import all_against_best_baseline, comparisons_dict, from_dict
+
+    h = _history()
+    rows = all_against_best_baseline(h, budgets=(6,), methods=["meta-glis", "stored", "glis"])
+    # Each method meets the best of the others: meta-glis and glis meet their best rival, and the
+    # best method (meta-glis) is stored's baseline.
+    assert [(r.method, r.baseline) for r in rows] == [("meta-glis", "stored"), ("stored", "meta-glis"),
+                                                       ("glis", "meta-glis")]
+    assert [r.median_difference for r in rows] == pytest.approx([-1.0, 1.0, 3.0])
+    assert [r.verdict for r in rows] == ["better", "worse", "worse"]
+    assert [from_dict(d) for d in comparisons_dict(rows)] == rows
+    text = format_comparisons(rows, with_method=True).splitlines()
+    assert text[0].startswith("method") and "median diff" in text[0]
+    assert text[2].startswith("stored") and text[2].endswith("worse")

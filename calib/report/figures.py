@@ -343,3 +343,32 @@ def ecdf_values_figure(title: str, series: Mapping[str, np.ndarray], xtitle: str
     layout = _layout(xaxis={"title": {"text": xtitle}, "type": "log" if log else "linear"},
                      yaxis={"title": {"text": "fraction"}, "range": [0, 1.02]})
     return Figure(title, data, layout, caption)
+
+
+def interval_figure(rows: Sequence[Any], colours: Colours) -> Figure:
+    """Mean paired difference against the best other method per budget, with its 95 % bootstrap
+    interval as error bars (``rows``: :class:`calib.compare.PairedComparison`); below 0 is better."""
+    data = []
+    methods = list(dict.fromkeys(r.method for r in rows))
+    for i, m in enumerate(methods):
+        mine = [r for r in rows if r.method == m]
+        # A small sideways offset per method keeps the error bars of one budget apart.
+        x = [r.budget * (1 + 0.03 * (i - (len(methods) - 1) / 2)) for r in mine]
+        y = [r.mean_difference for r in mine]
+        data.append({
+            "type": "scatter", "mode": "markers", "name": _t(m), "x": _list(x), "y": _list(y),
+            "marker": {"color": colours(m), "size": 8, "symbol": ["circle" if r.verdict == "undecided" else "diamond" for r in mine]},
+            "error_y": {"type": "data", "symmetric": False, "array": _list([r.high - r.mean_difference for r in mine]),
+                        "arrayminus": _list([r.mean_difference - r.low for r in mine]), "color": colours(m)},
+            "text": [_t(f"{m} - {r.baseline} at {r.budget}: {r.verdict} ({r.wins}/{r.ties}/{r.losses})") for r in mine],
+            "hoverinfo": "text+y",
+        })
+    budgets = sorted({r.budget for r in rows})
+    layout = _layout(xaxis={"title": {"text": "budget (experiments)"}, "type": "log" if len(budgets) > 1 else "linear",
+                            "tickvals": budgets, "ticktext": [str(b) for b in budgets]},
+                     yaxis={"title": {"text": "mean of best(method) - best(other)"}, "zeroline": True,
+                            "zerolinecolor": "#444", "zerolinewidth": 1})
+    return Figure("Paired differences against the best other method", data, layout,
+                  "Per method and budget: the mean over plants of the method's best value minus that of the best other "
+                  "method there, with the 95 % bootstrap interval. Below 0 the method is lower (better); a diamond marks "
+                  "an interval that excludes 0 (better or worse), a circle one that does not (undecided).")

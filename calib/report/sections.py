@@ -392,6 +392,12 @@ def validation_section(run: Run, ctx: Context, sid: str) -> Section:
     gaps = gap_table(history, reference, budgets)
     if gaps is not None:
         sec.add(gaps)
+    from calib.compare import all_against_best_baseline
+
+    runs = history[history["method"] != reference]
+    pairs = all_against_best_baseline(runs, budgets, methods=[m for m in methods if m != reference])
+    for block in comparison_blocks(pairs, ctx.colours):
+        sec.add(block)
     variables = x_variables(run, history)
     present = [v for v in variables if "x." + v["name"] in history]
     cols = ["x." + v["name"] for v in present]
@@ -453,6 +459,23 @@ def gap_table(history: pd.DataFrame, reference: str, budgets: Sequence[int]) -> 
                  "Psi = (f_method - f_reference) / |f_reference| per plant; negative means better than the reference.")
 
 
+def comparison_blocks(rows: Sequence[Any], colours: F.Colours) -> list[Any]:
+    """The paired comparisons (:class:`calib.compare.PairedComparison`) as a table and a figure of
+    their intervals."""
+    if not rows:
+        return []
+    table = Table(
+        "Paired comparison: each method against the best other method",
+        ["method", "budget", "against", "plants", "mean difference", "median difference", "95 % interval of the mean",
+         "wins / ties / losses", "verdict"],
+        [[r.method, str(r.budget), r.baseline, str(r.plants), fmt(r.mean_difference), fmt(r.median_difference),
+          f"[{fmt(r.low)}, {fmt(r.high)}]", f"{r.wins} / {r.ties} / {r.losses}", r.verdict] for r in rows],
+        "Per plant, the method's best value minus that of the other method with the lowest mean at that budget "
+        "(the reference is never the other; lower is better). The interval is a percentile bootstrap of the mean "
+        "over plants; a method is better or worse only where it excludes 0, else undecided, whatever the win count.")
+    return [table, F.interval_figure(rows, colours)]
+
+
 def unbounded_group(sec: Section) -> dict[str, Any]:
     """The comparisons of one validation that have no bound, summarised together."""
     views = [v for v in sec.guarantees if v.g.bound is None]
@@ -465,9 +488,38 @@ def unbounded_group(sec: Section) -> dict[str, Any]:
         rows.append([v.g.comparison, str(v.g.m), D.percent(v.g.empirical_quantile), D.percent(projected)])
     sentence = (f"No guarantee from {sec.run.label} yet: with alpha = {g.alpha} and delta = {g.delta}, k* = {g.k_star} "
                 f"exceeds its m = {g.m} plants; the bound needs at least m = {need} validation plants.")
+    if need:
+        sentence += (f" For it, run the same validation on {need} plants: {validate_command(sec.run, need)} "
+                     "(or a larger --alpha or --delta: fewer plants); --no-bound compares the methods on fewer "
+                     "plants without a bound" + (", as this run did." if g.m < need else "."))
     return {"sentence": sentence, "need": need, "growth": g.growth, "alpha": g.alpha,
             "columns": ["comparison", "m", f"empirical {1 - g.alpha:.0%} quantile of Psi",
                         f"Psi_(k*) at m = {need} if new gaps look like these"], "rows": rows}
+
+
+def validate_command(run: Run, plants: int) -> str:
+    """The ``calib validate`` command that repeats ``run``'s validation on ``plants`` plants, with
+    the options whose values differ from the defaults, into a new directory beside it."""
+    import shlex
+    from dataclasses import fields
+
+    from calib.validate import ValidationSettings
+
+    s = run.settings
+    defaults = {f.name: f.default for f in fields(ValidationSettings)}
+    model = run.manifest.inputs.get("model_dir") or "MODEL_DIR"
+    words = ["calib", "validate", str(model), "-o", f"{run.path}-m{plants}", "-m", str(plants)]
+    options = {"seed": "--seed", "alpha": "--alpha", "delta": "--delta", "reference": "--reference",
+               "reference_budget": "--reference-budget"}
+    for key, flag in options.items():
+        if key in s and s[key] != defaults[key]:
+            words += [flag, f"{s[key]:g}" if isinstance(s[key], float) else str(s[key])]
+    if "methods" in s and tuple(s["methods"]) != defaults["methods"]:
+        for m in s["methods"]:
+            words += ["--method", str(m)]
+    for entry in s.get("extra_models") or ():
+        words += ["--extra-model", str(entry)]
+    return shlex.join(words)
 
 
 def growth_note(g: D.Guarantee) -> str:
@@ -491,6 +543,11 @@ def generic_section(run: Run, ctx: Context, sid: str) -> Section:
         table = results_json_table(results)
         if table is not None:
             sec.add(table)
+        if isinstance(results.get("comparisons"), list):
+            from calib.compare import from_dict
+
+            for block in comparison_blocks([from_dict(c) for c in results["comparisons"]], ctx.colours):
+                sec.add(block)
     traj = run.parquet("trajectories.parquet")
     if traj is not None and not traj.empty and "plant" in traj:
         for m in pd.unique(traj["method"].astype(str)) if "method" in traj else ["run"]:

@@ -249,3 +249,25 @@ def test_progress_counts_experiments_of_every_method(rosen_run, tmp_path, worker
     assert seen[0] == (0, 2 * per_plant) and seen[-1] == (2 * per_plant, 2 * per_plant)
     done = [d for d, _ in seen]
     assert done == sorted(done)
+
+
+def test_benchmark_results_table_carries_the_paired_comparison_of_every_method(val):
+    from calib.benchmark import format_table, results_table
+    from calib.compare import against_best_baseline
+    from calib.validate import load_history
+
+    out, _, s = val
+    table = results_table(out, (5, 12))
+    rows = table["comparisons"]
+    methods = set(table["methods"])
+    # Every method at every budget, against the best other method (never the reference, de).
+    assert {(r["method"], r["budget"]) for r in rows} == {(m, b) for m in methods for b in (5, 12)}
+    assert all(r["baseline"] in methods - {r["method"]} for r in rows)
+    h = load_history(out)
+    direct = against_best_baseline(h[h["method"] != "de"], "glis", (12,))[0]
+    stored = next(r for r in rows if r["method"] == "glis" and r["budget"] == 12)
+    assert stored == direct.to_dict()
+    assert stored["wins"] + stored["ties"] + stored["losses"] == s.plants
+    text = format_table(table).split("each method against the best other method")[1]
+    line = next(l for l in text.splitlines() if l.startswith("glis ") and l.split()[1] == "12")
+    assert line.split()[-1] == direct.verdict and f"{direct.wins}/{direct.ties}/{direct.losses}" in line

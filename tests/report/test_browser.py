@@ -28,6 +28,14 @@ def test_validation_report_in_chromium(fixture_root, validation_dir, tmp_path, r
     for piece in (f"m = {gb.m} plants", f"k* = {gb.k_star}", f"eps_m = {gb.eps_m:.4f}", percent(gb.bound)):
         assert piece in primary, (piece, primary)
     assert "2 of 12 runs failed" in page.text
+    # The paired comparison is on the page as a table and as a drawn figure of its intervals.
+    from calib.compare import all_against_best_baseline
+
+    history = pd.read_parquet(validation_dir / "history.parquet")
+    first = all_against_best_baseline(history[history["method"] != "de"], [10], methods=["meta-glis"])[0]
+    assert "Paired comparison: each method against the best other method" in page.text
+    assert f"{first.wins} / {first.ties} / {first.losses}\t{first.verdict}" in page.text
+    assert "Paired differences against the best other method" in page.text
 
 
 def test_hostile_variable_names_show_as_text(tmp_path, runs, chromium):

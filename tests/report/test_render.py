@@ -154,6 +154,12 @@ def test_comparisons_without_a_bound_are_summarised_once_per_validation(tmp_path
     (sentence,) = summary.guarantees
     need = B.minimum_validation_size(runs.ALPHA, runs.DELTA)
     assert sentence.startswith("No guarantee from small yet") and f"at least m = {need}" in sentence
+    # The way out, as the CLI's refusal gives it: the command for m = need (this run's levels are
+    # not the defaults, so they are in it) or --no-bound.
+    command = (f"calib validate MODEL_DIR -o {tmp_path / 'small'}-m{need} -m {need} --seed 7 --alpha {runs.ALPHA:g} "
+               f"--delta {runs.DELTA:g} --reference-budget 200")
+    assert command in sentence and "--no-bound" in sentence
+    assert html_escape(command, quote=True) in html or html_escape(command, quote=False) in html
     assert html.count('class="claim nobound"') == 1
     assert "meta-glis vs de" in html and "meta-glis vs glis" in html
 
@@ -170,3 +176,45 @@ def test_a_malformed_run_is_reported_on_the_page_and_the_others_still_render(fix
     assert "This run could not be drawn: ValueError" in html
     assert any(p.startswith("broken: ValueError") for p in summary.problems)
     assert summary.guarantees and summary.guarantees[0].startswith("With probability")
+
+
+def test_the_validation_section_tables_and_plots_the_paired_comparison(validation_dir, runs):
+    from calib.compare import all_against_best_baseline
+    from calib.report.render import build_sections
+
+    sections, _, _ = build_sections(validation_dir)
+    (sec,) = [s for s in sections if s.run.kind == "validation"]
+    table = next(b for b in sec.blocks if getattr(b, "title", "").startswith("Paired comparison"))
+    history = pd.read_parquet(validation_dir / "history.parquet")
+    budgets = sorted({int(r[1]) for r in table.rows})
+    expected = all_against_best_baseline(history[history["method"] != "de"], budgets, methods=["glis", "meta-glis"])
+    assert [(r[0], int(r[1]), r[2]) for r in table.rows] == [(e.method, e.budget, e.baseline) for e in expected]
+    assert [r[-1] for r in table.rows] == [e.verdict for e in expected]
+    assert [r[7] for r in table.rows] == [f"{e.wins} / {e.ties} / {e.losses}" for e in expected]
+    # The stand-in meta-glis searches around the reference's optimum: better than glis everywhere.
+    assert {e.verdict for e in expected if e.method == "meta-glis"} == {"better"}
+    fig = next(f for f in sec.figures if f.title.startswith("Paired differences"))
+    trace = next(t for t in fig.data if t["name"] == "meta-glis")
+    mine = [e for e in expected if e.method == "meta-glis"]
+    np.testing.assert_allclose(trace["y"], [e.mean_difference for e in mine])
+    np.testing.assert_allclose(trace["error_y"]["array"], [e.high - e.mean_difference for e in mine])
+    np.testing.assert_allclose(trace["error_y"]["arrayminus"], [e.mean_difference - e.low for e in mine])
+
+
+def test_a_benchmark_page_shows_its_stored_paired_comparison(validation_dir, tmp_path):
+    import shutil
+
+    from calib.benchmark import results_table
+    from calib.report.render import build_sections
+
+    root = tmp_path / "bench"
+    shutil.copytree(validation_dir, root / "test")
+    table = results_table(root / "test", (10, 30))
+    write_manifest(root, "benchmark", settings={}, seeds={}, problem={})
+    write_json(root / "results.json", table)
+    sections, _, _ = build_sections(root)
+    (sec,) = [s for s in sections if s.run.kind == "benchmark"]
+    shown = next(b for b in sec.blocks if getattr(b, "title", "").startswith("Paired comparison"))
+    assert [(r[0], r[1], r[-1]) for r in shown.rows] == [(c["method"], str(c["budget"]), c["verdict"])
+                                                          for c in table["comparisons"]]
+    assert any(f.title.startswith("Paired differences") for f in sec.figures)
