@@ -1,12 +1,15 @@
 """``calib demo``: the whole pipeline on the shipped cart-pole FMU at small sizes.
 
 meta-dataset (GLIS per training plant) -> 3-D autoencoder -> Meta-GLIS on new plants against
-GLIS in x (from a Latin hypercube and warm-started at the authors' theta_o optimum) -> the
-performance gaps and the bound of Theorem 1 -> an HTML report.
+GLIS in x from a Latin hypercube -> the performance gaps and the bound of Theorem 1 -> an HTML
+report.
 
-The demo's guarantee is at a level that fits its size: alpha = 0.3, delta = 0.05 needs m = 21
-validation plants (calib.bounds.minimum_validation_size), where the paper's alpha = 0.1 needs
-185, more than a demo of a few minutes can run. Every stage writes a run directory under ``out``; running
+The demo's guarantee is at a level that fits its size: alpha = 0.4, delta = 0.1 needs m = 10
+validation plants (calib.bounds.minimum_validation_size), where the paper's alpha = 0.1, delta =
+0.05 needs 185, more than a demo of ten minutes can run. The sizes are set by that budget: on 2
+cores the sweep costs about 280 s (0.5 CPU-s per 10 s experiment), and a validation plant 60
+experiments of about 0.6 CPU-s (GLIS in x warm-started at theta_o, 30 more per plant, is left to
+``calib validate --method glis-warm``). Every stage writes a run directory under ``out``; running
 the demo again in the same directory resumes where it stopped.
 """
 
@@ -39,18 +42,20 @@ class DemoSettings:
     """Rank weight lambda of the autoencoder loss (the paper's MPC value)."""
     epochs: int = 1500
     """Autoencoder epoch cap (early stopping usually ends sooner)."""
-    test_plants: int = 21
+    test_plants: int = 10
     """New plants calibrated by every method (m of the bound: at least
     minimum_validation_size(alpha, delta), else the demo says it has no bound)."""
     budget: int = 30
     """Experiments per new plant and method."""
+    baselines: tuple[str, ...] = ()
+    """Methods run on the new plants besides Meta-GLIS and GLIS in x (the reference of the bound)."""
     n_initial: int = 6
     """Initial latent points of Meta-GLIS."""
     seed: int = 0
     """Seed of the training sweep; the test plants use seed + 1000."""
-    alpha: float = 0.3
+    alpha: float = 0.4
     """The guarantee holds for at least 1 - alpha of new plants (the paper: 0.1)..."""
-    delta: float = 0.05
+    delta: float = 0.1
     """...with probability at least 1 - delta over the validation plants."""
 
     @property
@@ -62,8 +67,9 @@ class DemoSettings:
 
 
 SMOKE = DemoSettings(train_plants=3, train_budget=12, T_exp=2.0, epochs=30, test_plants=5, budget=6, n_initial=3,
-                     alpha=0.5, delta=0.2)
-"""Tiny sizes for CI; 5 plants give a bound only at the loose level alpha = 0.5, delta = 0.2."""
+                     alpha=0.5, delta=0.2, baselines=("glis-warm",))
+"""Tiny sizes for CI (with the warm-started GLIS too, so CI runs it); 5 plants give a bound only
+at the loose level alpha = 0.5, delta = 0.2."""
 
 
 def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, workers: int | None = None,
@@ -108,7 +114,7 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
         + (f"; bound at alpha = {s.alpha}, delta = {s.delta}" if s.bounded else ""))
     vs = ValidationSettings(
         plants=s.test_plants, seed=s.seed + 1000, alpha=s.alpha, delta=s.delta, reference="glis",
-        reference_budget=s.budget, methods=("meta-glis", "glis-warm"), require_bound=s.bounded,
+        reference_budget=s.budget, methods=("meta-glis",) + tuple(s.baselines), require_bound=s.bounded,
     )
     tick = progress("validation experiments", None) if progress else None
     validate(model, out / "validation", vs, workers=workers,
@@ -129,8 +135,13 @@ def summarise(validation_dir: Path, budget: int) -> dict[str, Any]:
     fails = final.groupby("method")["failures"].sum().to_dict()
     wide = final.pivot(index="plant", columns="method", values="best_f")
     wins = int((wide["meta-glis"] <= wide.drop(columns="meta-glis").min(axis=1)).sum()) if "meta-glis" in wide else 0
+    from calib.compare import paired
+
+    both = wide[["meta-glis", "glis"]].dropna() if {"meta-glis", "glis"} <= set(wide) else None
+    versus = None if both is None else paired(both["meta-glis"].to_numpy(), both["glis"].to_numpy(),
+                                              names=("meta-glis", "glis"), budget=budget).to_dict()
     return {"budget": budget, "mean_best_J": means, "failed_experiments": fails, "meta_glis_wins": wins,
-            "plants": int(len(wide))}
+            "plants": int(len(wide)), "versus_glis": versus}
 
 
 def guarantee(validation_dir: Path, comparison: str, s: DemoSettings) -> dict[str, Any]:
@@ -147,32 +158,39 @@ def guarantee(validation_dir: Path, comparison: str, s: DemoSettings) -> dict[st
 
 def guarantee_line(g: dict[str, Any]) -> str:
     """The demo's guarantee in words, labelled with its (demo-sized) level."""
-    level = (f"alpha = {g['alpha']:g}, delta = {g['delta']:g}, a level that fits the demo's m = {g['m']} plants; "
-             "the paper's alpha = 0.1 needs m >= 185")
     b = g.get("bound")
     if not b:
         return (f"No guarantee: {g['m']} validation plants are too few for the bound at alpha = {g['alpha']:g}, "
                 f"delta = {g['delta']:g} (it needs m >= {g['needs_m']}).")
     psi = b["bound"]
-    # Psi = (J_meta - J_glis) / |J_glis|: a bound on it bounds Meta-GLIS's J relative to GLIS's.
-    outcome = (f"reaches a J at most {psi:.1%} of |J| above that of GLIS in x" if psi >= 0 else
-               f"reaches a J at least {-psi:.1%} of |J| below that of GLIS in x")
-    return (f"Guarantee ({level}): with probability {1 - g['delta']:.0%}, on at least {1 - g['alpha']:.0%} of new plants "
-            f"of this family Meta-GLIS {outcome}, both with {g['budget']} experiments "
-            f"(Psi_(k*) = {psi:+.4g}, k* = {b['k_star']} of m = {b['m']}).")
+    # Psi = (J_meta - J_glis) / |J_glis| <= bound: Meta-GLIS's J is at most bound |J_glis| above GLIS's.
+    outcome = (f"at most {psi:.1%} of |J| above" if psi >= 0 else f"at least {-psi:.1%} of |J| below")
+    return (f"Guarantee at the demo's level alpha = {g['alpha']:g}, delta = {g['delta']:g} (m = {b['m']} plants; the "
+            f"paper's alpha = 0.1 needs m >= 185): with probability {1 - g['delta']:.0%}, on at least "
+            f"{1 - g['alpha']:.0%} of new plants of this family Meta-GLIS's best J after {g['budget']} experiments is "
+            f"{outcome} that of GLIS in x after {g['budget']} (Psi_(k*) = {psi:+.4g}, k* = {b['k_star']}).")
 
 
 def summary_lines(summary: dict[str, Any]) -> list[str]:
+    """What ``calib demo`` prints at the end; the last line is the guarantee."""
     m = summary["mean_best_J"]
     lines = [
         f"Meta-GLIS   mean best J after {summary['budget']} experiments: {m.get('meta-glis', float('nan')):+.3f}"
         "  (J is the closed-loop cost: lower is better)",
         f"GLIS in x   (Latin hypercube start):                  {m.get('glis', float('nan')):+.3f}",
-        f"GLIS in x   (warm start at the theta_o optimum):      {m.get('glis-warm', float('nan')):+.3f}",
+    ]
+    if "glis-warm" in m:
+        lines.append(f"GLIS in x   (warm start at the theta_o optimum):      {m['glis-warm']:+.3f}")
+    lines += [
         f"Meta-GLIS best on {summary['meta_glis_wins']} of {summary['plants']} new plants; "
         f"failed experiments: {sum(summary['failed_experiments'].values())}",
-        f"report: {summary['report']}",
     ]
+    v = summary.get("versus_glis")
+    if v:
+        lines.append(f"Meta-GLIS - GLIS in x, paired over {v['plants']} plants: mean {v['mean_difference']:+.3f}, "
+                     f"median {v['median_difference']:+.3f}, 95 % interval [{v['low']:+.3f}, {v['high']:+.3f}], "
+                     f"wins/ties/losses {v['wins']}/{v['ties']}/{v['losses']}: {v['verdict']}")
+    lines.append(f"report: {summary['report']}")
     if "guarantee" in summary:
         lines.append(guarantee_line(summary["guarantee"]))
     return lines

@@ -371,8 +371,8 @@ def _optimizer(name: str, space: Space, seed: int):
 
 
 class _Experiments:
-    """Experiments a plant has run over all its methods, reported through the sweep's heartbeat
-    file (live progress only: the driver reads it between finished plants)."""
+    """Experiments a plant has run over all its methods, written to its heartbeat file as the
+    sweep's plants do (live progress only: the driver reads the files about once a second)."""
 
     def __init__(self, path: str):
         from calib.dataset.task import Heartbeat

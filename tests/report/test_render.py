@@ -218,3 +218,16 @@ def test_a_benchmark_page_shows_its_stored_paired_comparison(validation_dir, tmp
     assert [(r[0], r[1], r[-1]) for r in shown.rows] == [(c["method"], str(c["budget"]), c["verdict"])
                                                           for c in table["comparisons"]]
     assert any(f.title.startswith("Paired differences") for f in sec.figures)
+
+
+def test_a_reference_of_the_methods_own_budget_is_a_baseline_like_the_others(tmp_path, runs):
+    # The demo's reference is GLIS in x at Meta-GLIS's budget: a peer, so it is compared with;
+    # a reference of 200 experiments against 30 (the fixture above) stands in for the optimum.
+    from calib.report.render import build_sections
+
+    runs.write_validation(tmp_path / "peer", m=10, budget=30, reference_budget=30)
+    sections, _, _ = build_sections(tmp_path / "peer")
+    (sec,) = [s for s in sections if s.run.kind == "validation"]
+    table = next(b for b in sec.blocks if getattr(b, "title", "").startswith("Paired comparison"))
+    assert {r[0] for r in table.rows} == {"meta-glis", "glis"}
+    assert "de" in {r[2] for r in table.rows}
