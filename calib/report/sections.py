@@ -474,7 +474,8 @@ def comparison_blocks(rows: Sequence[Any], colours: F.Colours) -> list[Any]:
         [[r.method, str(r.budget), r.baseline, str(r.plants), fmt(r.mean_difference), fmt(r.median_difference),
           f"[{fmt(r.low)}, {fmt(r.high)}]", f"{r.wins} / {r.ties} / {r.losses}", r.verdict] for r in rows],
         "Per plant, the method's best value minus that of the other method with the lowest mean at that budget "
-        "(the reference is never the other; lower is better). The interval is a percentile bootstrap of the mean "
+        "(a reference run far longer than the methods stands in for the optimum and is never the other; lower is "
+        "better). The interval is a percentile bootstrap of the mean "
         "over plants; a method is better or worse only where it excludes 0, else undecided, whatever the win count.")
     return [table, F.interval_figure(rows, colours)]
 
