@@ -14,6 +14,14 @@ validation set of size m' of their own; ``--summary`` prints, for those plants, 
 the 90 % quantile of Psi against DE per method at budgets 5 to 100, the paired comparison of the
 staged Meta-GLIS with the best alternative, and the bound at alpha 0.1, delta 0.05 (needs
 m' >= 185).
+
+Measured (m = 1000, 57 min at one worker under nice on the shared 2-core machine, 3.3 s a plant
+of which DE 3.0): the staged Meta-GLIS's bound Psi_(943) against DE is 0.452 % (the empirical
+90 % quantile 0.306 %; the paper: 1.14 % and 0.68 %). Its median Psi is 0.122 / 0.099 / 0.092 /
+0.084 / 0.075 / 0.051 % at 5 / 10 / 20 / 30 / 50 / 100 experiments, the stored optima's 0.099 /
+0.084 / 0.078 / 0.076 / 0.075 / 0.073 %: the alternating start gives half of the first 12
+experiments to latent design points, which lose to the next stored optima of the nearest plants
+here (stages 1+3 alone: 0.099 / 0.090 / 0.079 / 0.073 / 0.057 / 0.034 %).
 """
 
 from __future__ import annotations
