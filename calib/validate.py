@@ -677,26 +677,39 @@ REPORT_BUDGETS = (5, 10, 20, 30, 50, 100)
 """Budgets at which :func:`results` reads each method's best value (those within its budget)."""
 
 
+def reference_is_baseline(history: pd.DataFrame, settings: Mapping[str, Any], short: int = 0) -> bool:
+    """Whether the validation's reference run is compared like any other method: when it is no
+    longer than the methods' own budgets (the demo's GLIS in x at 30). A far longer reference
+    stands in for the optimum and is no baseline. ``short``: a further budget the methods ran."""
+    ref = history[history["method"] == settings["reference"]]
+    if ref.empty:
+        return False
+    longest = max(int(settings.get("budget") or 0), int(settings.get("glis_budget") or 0), int(short))
+    return int(ref["eval"].max()) + 1 <= longest
+
+
 def results(run_dir: str | Path, method: str = "meta-glis", seed: int = 0) -> tuple[pd.DataFrame, list[Any]]:
     """(mean best value per method (rows) and budget (columns), ``method`` against the best other
     method at each budget: :func:`calib.compare.against_best_baseline`, paired over plants).
 
-    The reference (a large budget standing in for the optimum) is a column of its own, read at
-    its final value, and never the baseline."""
+    A reference far longer than the methods (standing in for the optimum) is a column of its
+    own, read at its final value, and never the baseline; one of the methods' own budget is a
+    method like the others (:func:`reference_is_baseline`)."""
     from calib.compare import against_best_baseline, best_at
 
     out = Path(run_dir)
     settings = read_manifest(out, "validation")["settings"]
     reference = settings["reference"]
     history = load_history(out)
-    runs = history[history["method"] != reference]
+    peer = reference_is_baseline(history, settings)
+    runs = history if peer else history[history["method"] != reference]
     # The methods' budgets (a latent floor's long search is read at them too).
     longest = max(int(settings.get("budget") or 0), int(settings.get("glis_budget") or 0))
     budgets = sorted({b for b in REPORT_BUDGETS if b < longest} | ({longest} if longest else set()))
     table = pd.DataFrame({b: best_at(runs, b).mean() for b in budgets})
     table.columns = [str(b) for b in budgets]
     ref = history[history["method"] == reference]
-    if len(ref):
+    if len(ref) and not peer:
         table.loc[reference] = np.nan
         table.loc[reference, str(budgets[-1]) if budgets else "final"] = ref.groupby("plant")["best_so_far"].min().mean()
     comparisons = against_best_baseline(runs, method, budgets, seed=seed) if method in set(runs["method"]) else []

@@ -396,7 +396,9 @@ def validation_section(run: Run, ctx: Context, sid: str) -> Section:
 
     # A reference run far longer than the methods stands in for the optimum and is no baseline;
     # one of the methods' own budget (the demo's GLIS in x) is compared like any other method.
-    peer = lengths.get(reference, 0) <= max(int(s.get("budget") or 0), int(s.get("glis_budget") or 0), short)
+    from calib.validate import reference_is_baseline
+
+    peer = reference_is_baseline(history, {**s, "reference": reference}, short)
     runs = history if peer else history[history["method"] != reference]
     pairs = all_against_best_baseline(runs, budgets, methods=[m for m in methods if m != reference])
     for block in comparison_blocks(pairs, ctx.colours):

@@ -271,3 +271,19 @@ def test_benchmark_results_table_carries_the_paired_comparison_of_every_method(v
     text = format_table(table).split("each method against the best other method")[1]
     line = next(l for l in text.splitlines() if l.startswith("glis ") and l.split()[1] == "12")
     assert line.split()[-1] == direct.verdict and f"{direct.wins}/{direct.ties}/{direct.losses}" in line
+
+
+def test_a_reference_of_the_methods_own_budget_is_a_baseline_and_a_long_one_is_not(rosen_run, tmp_path, val):
+    from calib.validate import results
+
+    # GLIS in x at the methods' budget (as in the demo) is compared like any other method.
+    short = ValidationSettings(plants=3, seed=1000, budget=12, glis_budget=12, reference="glis", reference_budget=12,
+                               methods=("meta-glis",), n_initial=4, require_bound=False)
+    validate(rosen_run["pca"], tmp_path / "short", short, workers=1)
+    table, comparisons = results(tmp_path / "short")
+    assert comparisons and {c.baseline for c in comparisons} == {"glis"}
+    assert table.loc["glis"].notna().all()  # a row read at every budget, like the methods
+    # DE at 600 experiments stands in for the optimum: never the baseline, read at its final value.
+    table, comparisons = results(val[0])
+    assert "de" not in {c.baseline for c in comparisons}
+    assert table.loc["de"].notna().sum() == 1
