@@ -99,8 +99,8 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
         from calib.dataset.transfer import transfer_optima
 
         log(f"[1/4] transfer pass: every training plant tries the best point of the other {s.train_plants - 1}")
-        tick = progress("transfer plants", s.train_plants) if progress else None
-        transfer_optima(out / "dataset", workers=workers, progress=(lambda done, total: tick(done)) if tick else None)
+        tick = progress("transfer experiments", None) if progress else None
+        transfer_optima(out / "dataset", workers=workers, progress=tick)
 
     log(f"[2/4] autoencoder: 14 hyperparameters -> {s.latent_dim}-D latent space")
     model = out / "model"

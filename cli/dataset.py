@@ -181,10 +181,10 @@ def transfer(
     from calib.dataset.transfer import transfer_optima
 
     with progress_bar() as bar:
-        task = bar.add_task("transfer", total=None, status="")
+        task = bar.add_task("transfer experiments", total=None, status="")
 
         def show(done: int, total: int) -> None:
-            bar.update(task, total=total, completed=done, status=f"{done}/{total} plants")
+            bar.update(task, total=total, completed=done, status="")
 
         summary = transfer_optima(run_dir, nearest=nearest, workers=workers, scheduler=scheduler,
                                   dask_workers=dask_workers, progress=show)

@@ -46,6 +46,8 @@ class TransferTask:
     """Plants whose best points are tried, in order."""
     X: tuple[tuple[float, ...], ...]
     """Their best points."""
+    progress_file: str = ""
+    """Where the worker writes how many experiments it has run (live progress only; optional)."""
 
 
 @dataclass
@@ -70,7 +72,7 @@ class TransferResult:
 
 def run_transfer(task: TransferTask) -> TransferResult:
     """Evaluate one plant's transferred points (executed in a worker process)."""
-    from calib.dataset.task import failed_plant_rows, log_rows
+    from calib.dataset.task import Heartbeat, failed_plant_rows, log_rows
     from calib.history import drive
     from calib.optim import make_optimizer
     from calib.problems import cached_family
@@ -82,7 +84,7 @@ def run_transfer(task: TransferTask) -> TransferResult:
     space = family.x_space
     if len(X):
         result = drive(make_optimizer("stored", space.lower, space.upper, points=X), family, task.theta, len(X),
-                       seed=eval_seed)
+                       seed=eval_seed, progress=Heartbeat(task.progress_file))
         rows = log_rows(family, task, result, np.arange(len(X)))
     else:  # nothing new to try: an empty part still marks the plant done
         rows = failed_plant_rows(family, task, "").iloc[:0]
@@ -109,7 +111,7 @@ def transfer_optima(
     Every plant with a result tries the best stored point of each other such plant, or of its
     ``nearest`` plants in theta (normalised to the family's box) when given: N (N - 1)
     experiments for N plants, or N x nearest. Plants whose transfer part exists are skipped;
-    ``progress(done, total)`` is called as plants finish. Scripts calling this need an
+    ``progress(done, total)`` counts this session's experiments, about every second while plants run. Scripts calling this need an
     ``if __name__ == "__main__":`` guard (worker processes, as for :func:`run_sweep`).
     """
     if nearest is not None and nearest < 1:
@@ -157,6 +159,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
     settings_sweep = manifest.settings
     decimals = int(settings_sweep.get("decimals", 6))
     done = store.finished_transfers()
+    live = store.progress_dir()
     tasks = []
     for row, instance in enumerate(ids):
         if int(instance) in done:
@@ -173,7 +176,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         tasks.append(TransferTask(
             int(instance), tuple(map(float, thetas[row])), dict(family.spec), int(manifest.seeds["sweep"]),
             int(settings_sweep.get("budget", 0)), tuple(int(ids[j]) for j in others),
-            tuple(tuple(map(float, X_best[j])) for j in others),
+            tuple(tuple(map(float, X_best[j])) for j in others), str(live / f"plant-{int(instance)}"),
         ))
     if old is None:
         write_json(run_dir / MANIFEST, {**manifest, "transfer": settings})
@@ -181,12 +184,22 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
     started = time.perf_counter()
     evaluations = failed = improved = 0
     failed_plants: dict[int, str] = {}
-    total = len(done) + len(tasks)
     count = len(done)
-    if progress:
-        progress(count, total)
+    # Progress counts experiments (a cart-pole plant's transfer runs for minutes): finished plants
+    # count their points, plants in flight what their heartbeat file says.
+    total_experiments, finished_experiments = sum(len(t.X) for t in tasks), 0
+
+    def report() -> None:
+        if progress:
+            from calib.dataset.sweep import _running
+
+            progress(min(finished_experiments + _running(live), total_experiments), total_experiments)
+
+    report()
     for task, outcome in run_tasks(tasks, run_transfer, _instance, workers=workers, scheduler=scheduler,
-                                   dask_workers=dask_workers):
+                                   dask_workers=dask_workers, on_tick=report):
+        Path(task.progress_file).unlink(missing_ok=True)
+        finished_experiments += len(task.X)
         if isinstance(outcome, Crash):
             failed_plants[task.instance] = outcome.reason
             continue
@@ -198,8 +211,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         failed += int((~ok).sum())
         good = rows.loc[ok, "f"]
         improved += int(len(good) > 0 and float(good.min()) < before[task.instance])
-        if progress:
-            progress(count, total)
+        report()
     if failed_plants:
         listed = ", ".join(f"{k} ({v})" for k, v in sorted(failed_plants.items()))
         raise DataError(f"the transfer pass failed for plant(s) {listed}; the others are saved: "

@@ -124,3 +124,16 @@ def test_stored_optima_loaded_before_the_pass_are_not_served_after_it(swept):
     best = load_dataset(swept).query("rank == 0").sort_values("instance")
     np.testing.assert_array_equal(after.best_x[0], best[[c for c in best.columns if c.startswith("x.")]].to_numpy())
     assert not np.array_equal(before.best_x[0], after.best_x[0])
+
+
+def test_progress_counts_the_transfer_experiments_up_to_the_ones_run(swept):
+    seen = []
+    summary = transfer_optima(swept, workers=1, progress=lambda done, total: seen.append((done, total)))
+    # Totals are experiments (6 plants x 5 others), never plants, and the count reaches them.
+    assert {total for _, total in seen} == {summary.evaluations} == {30}
+    assert seen[0][0] == 0 and seen[-1] == (30, 30)
+    assert all(a[0] <= b[0] for a, b in zip(seen, seen[1:]))
+    # A resumed pass has nothing left to run: its count is of this session's experiments.
+    again = []
+    transfer_optima(swept, workers=1, progress=lambda done, total: again.append((done, total)))
+    assert again == [(0, 0)]
