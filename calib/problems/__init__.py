@@ -84,8 +84,12 @@ def resolve_family(spec: str | Mapping[str, Any], options: Mapping[str, Any] | N
         path = Path(spec)
         if not path.is_file():
             raise ConfigError(f"problem file {spec!r} does not exist")
+        from calib.problems.contained import operational_options
         from calib.problems.toml_family import family_from_toml
 
+        _, isolate = operational_options(dict(options), spec)  # checked; a TOML family keeps its timeout
+        if options.pop("isolate", None) is not None:
+            options["isolated"] = isolate
         return family_from_toml(path, **options)
     raise ConfigError(
         f"unknown problem {spec!r}; use one of {sorted(BUILTINS)}, a TOML file, or 'package.module:factory'"

@@ -29,7 +29,9 @@ class TomlFileFamily(BaseFamily):
 
     @property
     def spec(self) -> dict[str, Any]:
-        return {"name": str(self.path), "options": dict(self.options)}
+        # isolate=false travels with the spec, so that workers rebuild the family the same way.
+        extra = {} if getattr(self, "isolated", True) else {"isolate": False}
+        return {"name": str(self.path), "options": {**dict(self.options), **extra}}
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)

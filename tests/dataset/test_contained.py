@@ -87,3 +87,15 @@ def test_a_formula_family_stays_in_process_unless_given_a_timeout():
     got = timed.evaluate(x, theta)
     want = resolve_family("rosenbrock", {"n": 3}).values(x[None], theta)[0]
     assert math.isclose(float(getattr(got, "value", got)), float(want))
+
+
+def test_a_toml_family_takes_isolate_false_and_its_spec_keeps_it():
+    from pathlib import Path
+
+    toml = str(Path(__file__).parents[1] / "data" / "dcmotor_speed.toml")
+    local = resolve_family(toml, {"isolate": False})
+    assert local.isolated is False and local.spec["options"]["isolate"] is False
+    assert resolve_family(local.spec).isolated is False  # what a worker rebuilds
+    assert resolve_family(toml).isolated is True and "isolate" not in resolve_family(toml).spec["options"]
+    with pytest.raises(ConfigError, match="needs experiments in a child process"):
+        resolve_family(toml, {"isolate": False, "timeout": 5})
