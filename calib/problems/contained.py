@@ -25,6 +25,7 @@ import os
 import sys
 import threading
 import time
+from collections import OrderedDict
 from typing import Any, Mapping
 
 import numpy as np
@@ -178,10 +179,14 @@ class ContainedFamily(BaseFamily):
             self._worker[0].close()
 
 
-_CHILDREN: dict[str, tuple[Any, threading.Lock]] = {}
+_CHILDREN: "OrderedDict[str, tuple[Any, threading.Lock]]" = OrderedDict()
 """One child per family spec and process: a command that builds the same family again (a
 calibration's trajectory re-runs, repeated commands in one Python session) reuses its child
 instead of paying a new interpreter's imports and the FMU's loading."""
+
+KEEP_CHILDREN = 4
+"""Children kept per process, the most recently used; an older one is stopped (a family still
+holding it starts it again on its next experiment)."""
 
 
 def _child(spec: Mapping[str, Any], label: str) -> tuple[Any, threading.Lock]:
@@ -196,6 +201,11 @@ def _child(spec: Mapping[str, Any], label: str) -> tuple[Any, threading.Lock]:
     if key not in _CHILDREN:
         _CHILDREN[key] = (IsolatedWorker("calib.problems.contained:_in_child", (inner, list(sys.path)), label=label),
                           threading.Lock())
+        while len(_CHILDREN) > KEEP_CHILDREN:
+            _, (worker, lock) = _CHILDREN.popitem(last=False)
+            with lock:
+                worker.close()
+    _CHILDREN.move_to_end(key)
     return _CHILDREN[key]
 
 

@@ -99,3 +99,16 @@ def test_a_toml_family_takes_isolate_false_and_its_spec_keeps_it():
     assert resolve_family(toml).isolated is True and "isolate" not in resolve_family(toml).spec["options"]
     with pytest.raises(ConfigError, match="needs experiments in a child process"):
         resolve_family(toml, {"isolate": False, "timeout": 5})
+
+
+def test_a_process_keeps_a_few_children_and_an_evicted_one_starts_again(tmp_path):
+    from calib.problems.contained import KEEP_CHILDREN
+
+    x, theta = np.zeros(2), np.array([0.0, 0.5])
+    families = [resolve_family(_faulty(tmp_path / str(k))) for k in range(KEEP_CHILDREN + 1)]
+    for family in families:
+        assert family.evaluate(x, theta).value == pytest.approx(0.5)
+    first, last = families[0]._worker[0], families[-1]._worker[0]
+    assert first._proc is None and last._proc.poll() is None  # the oldest was stopped, the newest runs
+    assert families[0].evaluate(x, theta).value == pytest.approx(0.5)  # and starts again when used
+    assert first._proc.poll() is None
