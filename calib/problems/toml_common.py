@@ -41,6 +41,42 @@ class TomlFileFamily(BaseFamily):
         return state
 
 
+def read_toml(path: Any) -> dict:
+    """The tables of a family's TOML file (invalid TOML is one line naming the file)."""
+    import tomllib
+    from pathlib import Path
+
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+
+
+def check_options(options: dict, allowed: set[str], numbers: Any, where: str) -> None:
+    """Problem options of a TOML family: known names, and the numeric ones numbers."""
+    unknown = set(options) - allowed
+    if unknown:
+        raise ConfigError(f"unknown option(s) {sorted(unknown)} for problem {where!r}; it accepts {sorted(allowed)}")
+    for key in numbers:
+        if key in options:
+            _number(options[key], f"problem option {key}")
+
+
+def timeout_setting(options: dict, exp: dict, where: str) -> float | None:
+    """Seconds one experiment may take: the ``timeout`` option, else ``[experiment] timeout``
+    (None: the default, derived from T_exp and the FMU's measured speed)."""
+    if "timeout" in options:
+        value, what = options["timeout"], "problem option timeout"
+    else:
+        value, what = exp.get("timeout"), f"{where} [experiment] timeout"
+    if value is None:
+        return None
+    timeout = _number(value, what)
+    if not timeout > 0:
+        raise ConfigError(f"{what} must be positive seconds, got {timeout!r}")
+    return timeout
+
+
 def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
     if not isinstance(table, dict):
         raise ConfigError(f"{where} must be a table")

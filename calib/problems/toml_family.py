@@ -61,7 +61,6 @@ from __future__ import annotations
 
 import math
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +71,9 @@ from calib.problems.toml_common import (  # noqa: F401 - PROBE_TIMEOUT, default_
     PROBE_TIMEOUT,
     TomlFileFamily,
     _check_keys,
+    check_options,
+    read_toml,
+    timeout_setting,
     _name_list,
     _number,
     _profile,
@@ -119,19 +121,11 @@ class TomlFamily(TomlFileFamily):
         from calib.plant import PlantConfig
 
         self.path = Path(path)
-        unknown = set(options) - _OPTIONS
-        if unknown:
-            raise ConfigError(f"unknown option(s) {sorted(unknown)} for problem {str(self.path)!r}; it accepts {sorted(_OPTIONS)}")
-        for key in _NUMBER_OPTIONS:
-            if key in options:
-                _number(options[key], f"problem option {key}")
+        check_options(options, _OPTIONS, _NUMBER_OPTIONS, str(self.path))
         self.options = dict(options)
         self.isolated = isolated
         """Experiments run in a child process that a timeout or an FMU crash can kill (the default)."""
-        try:
-            data = tomllib.loads(self.path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{self.path}: invalid TOML: {exc}") from exc
+        data = read_toml(self.path)
         _check_keys(data, _TOP, str(self.path))
         from calib.problems.toml_objectives import objective_kind
 
@@ -213,12 +207,7 @@ class TomlFamily(TomlFileFamily):
             disturbance_std=_number(exp.get("disturbance_std", 0.0), f"{where} [experiment] disturbance_std"),
             disturbance_bandwidth=_number(exp.get("disturbance_bandwidth", 5.0), f"{where} [experiment] disturbance_bandwidth"),
         )
-        timeout = self.options.get("timeout", exp.get("timeout"))
-        if timeout is not None:
-            timeout = _number(timeout, f"{where} [experiment] timeout" if "timeout" not in self.options else "problem option timeout")
-            if not timeout > 0:
-                raise ConfigError(f"{where} [experiment] timeout must be positive seconds, got {timeout!r}")
-        self.timeout = timeout
+        self.timeout = timeout_setting(self.options, exp, where)
         """Seconds one experiment may take before it is stopped; None: derived from T_exp and the FMU's speed."""
         self._default_timeout: float | None = None
         self.profiles = [_profile(ref.get(o, [[0.0, 0.0]]), f"{where} [reference] {o}") for o in pc.outputs]
@@ -506,10 +495,7 @@ def family_from_toml(path: str | Path, **options: Any):
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"problem file {str(path)!r} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+    data = read_toml(path)
     if objective_kind(data, str(path)) != "mpc":
         return ParameterFamily(path, **options)
     return TomlFamily(path, **options)

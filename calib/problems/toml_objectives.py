@@ -47,7 +47,6 @@ per input and per output of ``[plant]``; T_exp is the last time of the file.
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +54,7 @@ import numpy as np
 
 from calib.errors import ConfigError, FMUError, SimulationError
 from calib.problems.base import Evaluation
-from calib.problems.toml_common import PROBE_TIMEOUT, TomlFileFamily, _check_keys, _name_list, _number, _profile, default_timeout
+from calib.problems.toml_common import PROBE_TIMEOUT, TomlFileFamily, _check_keys, check_options, read_toml, timeout_setting, _name_list, _number, _profile, default_timeout
 from calib.space import Space, Variable
 
 KINDS = ("mpc", "tracking", "fit")
@@ -80,17 +79,10 @@ class ParameterFamily(TomlFileFamily):
 
         self.path = Path(path)
         where = str(self.path)
-        unknown = set(options) - _OPTIONS
-        if unknown:
-            raise ConfigError(f"unknown option(s) {sorted(unknown)} for problem {where!r}; it accepts {sorted(_OPTIONS)}")
-        for key, value in options.items():
-            _number(value, f"problem option {key}")
+        check_options(options, _OPTIONS, _OPTIONS, where)
         self.options = dict(options)
         self.isolated = isolated
-        try:
-            data = tomllib.loads(self.path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{where}: invalid TOML: {exc}") from exc
+        data = read_toml(self.path)
         _check_keys(data, _TOP, where)
         objective = data.get("objective", {})
         self.kind = objective.get("kind") if isinstance(objective, dict) else None
@@ -157,10 +149,7 @@ class ParameterFamily(TomlFileFamily):
         if not self.T_exp > 0:
             raise ConfigError(f"{where} [experiment] T_exp must be positive, got {self.T_exp!r}")
         self.step = self._vet(exp, where)
-        timeout = self.options.get("timeout", exp.get("timeout"))
-        self.timeout = None if timeout is None else _number(timeout, f"{where} [experiment] timeout")
-        if self.timeout is not None and not self.timeout > 0:
-            raise ConfigError(f"{where} [experiment] timeout must be positive seconds, got {self.timeout!r}")
+        self.timeout = timeout_setting(self.options, exp, where)
         self._default_timeout: float | None = None
         self._plant = None
         self._worker = None
