@@ -81,6 +81,8 @@ class Protocol:
     """Settings of the per-plant optimiser of the sweep (e.g. GLIS delta and eps)."""
     transfer: bool = False
     """Run the transfer pass on the meta-dataset (calib.dataset.transfer) before the embeddings."""
+    start_plants: int = 8
+    """Selection plants on which each model chooses how Meta-GLIS starts (calib.start; 0: none)."""
     transfer_nearest: int | None = None
     """Plants whose best points each plant tries in the transfer pass (None: every other plant)."""
 
@@ -179,19 +181,24 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 
-def _model(dataset: Path, out: Path, kind: str, p: Protocol) -> Path:
+def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None = None) -> Path:
+    from calib.calibrate import model_settings
     from calib.embed.fit import model_is_current
-    from calib.pipeline import train
+    from calib.pipeline import choose_model_start, train
+    from calib.staged import AUTO
 
     # A model fitted before the dataset's transfer pass is refitted (a validation of the old
     # model then refuses to resume).
     if model_is_current(out, dataset):
+        if model_settings(out).stages == AUTO and p.start_plants:  # interrupted while choosing its start
+            choose_model_start(out, dataset, plants=p.start_plants, workers=workers)
         return out
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":
         settings["epochs"] = p.epochs
     # The model carries the Meta-GLIS settings the protocol validates: calibrate's defaults.
-    train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p))
+    train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p), start_plants=p.start_plants,
+          workers=workers)
     return out
 
 
@@ -263,7 +270,7 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
                         dask_workers=dask_workers)
     kinds = ["autoencoder"] + sorted({e.partition("=")[2] for e in p.latent_searches} - {"autoencoder"})
     log(f"[2/4] embeddings with n_z = {p.latent_dim}: {', '.join(kinds)}")
-    models = {k: _model(out / "dataset", out / f"model-{k}", k, p) for k in kinds}
+    models = {k: _model(out / "dataset", out / f"model-{k}", k, p, workers) for k in kinds}
     ae = models["autoencoder"]
     extra = [f"{how}={models[kind]}" for how, _, kind in (e.partition("=") for e in p.latent_searches)]
     log(f"[3/4] methods on {p.test_plants} held-out test plants, budget {p.budget}")

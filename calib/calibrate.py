@@ -54,19 +54,23 @@ class MetaGLISSettings:
     """tau of the 'log' transform as a fraction of (median f - min f)."""
     seed: int = 0
     """Seed of the initial design and the acquisition search."""
-    stages: str = "latent"
-    """What Meta-GLIS runs, in order (calib.staged). The default stays the latent search alone:
-    the staged 'stored+latent+local' is better on converged Rosenbrock and the curved family
-    but worse on a short-trained Rosenbrock set (calib.staged), and external sessions replay
-    only the latent search. 'stored' the exact best points of training
-    plants, their encodings then being the latent GLIS's initial design; 'latent' GLIS in the
-    latent space; 'local' CMA-ES in x from the best point. 'latent' alone is calib's Meta-GLIS
-    before the stages (initial design from ``initial``, decoded)."""
+    stages: str = "auto"
+    """What Meta-GLIS runs, in order (calib.staged): 'stored' the exact best points of training
+    plants (their encodings then being the latent GLIS's initial design), 'latent' GLIS in the
+    latent space, 'local' CMA-ES in x from the best point, '+'-joined; 'latent' alone is calib's
+    Meta-GLIS before the stages (initial design from ``initial``, decoded). 'auto' (the default):
+    the start ``calib train`` chose for the model on selection plants, 'stored+local' or 'latent'
+    (calib.start); a model without that choice runs 'latent'."""
     stored_points: str = "nearest"
     """Which stored optima stage 1 evaluates: 'nearest' (training plants nearest in theta) or
     'data' (k-means representatives of all plants, as the 'data' initial design)."""
-    n_stored: int = 6
-    """Stage-1 experiments: exact stored optima evaluated first (calib.staged)."""
+    n_stored: int = 20
+    """Most stage-1 experiments: exact stored optima evaluated first (calib.staged)."""
+    stored_patience: int | None = 5
+    """Stage 1 ends early after this many stored points in a row without a gain (None: never).
+    Where the stored optima are converged every one of the nearest may be the best (Rosenbrock:
+    the best of the first 5 is spread evenly over them); where they are not, the first is best or
+    none is (the curved family: the first on 22 of 30 plants, and the stored list never improves)."""
     patience: int = 10
     """Stage 2 ends after this many latent experiments in a row without a gain (calib.staged)."""
     min_gain: float = 0.01
@@ -86,7 +90,7 @@ class MetaGLISSettings:
     local_scale: float = 0.2
     """Initial CMA-ES step of stage 3: this times the distance from the best point to the nearest
     other evaluated point (calib.staged.local_step)."""
-    local_popsize: int | None = 6
+    local_popsize: int | None = 4
     """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
 
     def __post_init__(self) -> None:
@@ -103,6 +107,8 @@ class MetaGLISSettings:
             raise ConfigError(f"stored_points must be 'nearest' or 'data', got {self.stored_points!r}")
         check_int("patience", self.patience, 1)
         check_int("n_stored", self.n_stored, 1)
+        if self.stored_patience is not None:
+            check_int("stored_patience", self.stored_patience, 1)
         check_int("local_patience", self.local_patience, 1)
         check_float("min_gain", self.min_gain, 0.0, 1.0)
         check_float("latent_share", self.latent_share, 0.0, 1.0, open_low=True)
@@ -132,12 +138,18 @@ def model_settings(model_dir: str | Path) -> MetaGLISSettings:
     path = Path(model_dir) / MODEL_SETTINGS
     if not path.is_file():
         return MetaGLISSettings()
-    return settings_from_mapping(MetaGLISSettings, json.loads(path.read_text()), owner="meta-glis")
+    stored = json.loads(path.read_text())
+    # A model written before stage 1 had a patience ran its whole stored list.
+    stored.setdefault("stored_patience", None)
+    return settings_from_mapping(MetaGLISSettings, stored, owner="meta-glis")
 
 
 def covered(settings: MetaGLISSettings) -> dict[str, Any]:
-    """The part of the settings a validation's bound is about (its seeds vary per plant)."""
-    return {k: v for k, v in asdict(settings).items() if k != "seed"}
+    """The part of the settings a validation's bound is about (its seeds vary per plant). A
+    stored_patience of None is how every validation before that setting ran, so it is left out
+    and their bounds still cover the same settings."""
+    return {k: v for k, v in asdict(settings).items()
+            if k != "seed" and not (k == "stored_patience" and v is None)}
 
 
 def record_validation(model_dir: str | Path, entry: Mapping[str, Any]) -> None:

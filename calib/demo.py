@@ -42,6 +42,8 @@ class DemoSettings:
     """Rank weight lambda of the autoencoder loss (the paper's MPC value)."""
     epochs: int = 1500
     """Autoencoder epoch cap (early stopping usually ends sooner)."""
+    start_plants: int = 4
+    """Selection plants on which the model chooses how Meta-GLIS starts (calib.start)."""
     test_plants: int = 10
     """New plants calibrated by every method (m of the bound: at least
     minimum_validation_size(alpha, delta), else the demo says it has no bound)."""
@@ -66,7 +68,7 @@ class DemoSettings:
         return self.test_plants >= minimum_validation_size(self.alpha, self.delta)
 
 
-SMOKE = DemoSettings(train_plants=3, train_budget=12, T_exp=2.0, epochs=30, test_plants=5, budget=6, n_initial=3,
+SMOKE = DemoSettings(train_plants=3, train_budget=12, T_exp=2.0, epochs=30, start_plants=2, test_plants=5, budget=6, n_initial=3,
                      alpha=0.5, delta=0.2, baselines=("glis-warm",))
 """Tiny sizes for CI (with the warm-started GLIS too, so CI runs it); 5 plants give a bound only
 at the loose level alpha = 0.5, delta = 0.2."""
@@ -78,8 +80,11 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
     from calib.calibrate import MetaGLISSettings
     from calib.dataset import SweepSettings, run_sweep
     from calib.embed.fit import model_is_current
-    from calib.pipeline import train
+    from calib.calibrate import model_settings
+    from calib.pipeline import choose_model_start, train
     from calib.report import render_report
+    from calib.staged import AUTO
+    from calib.start import start_line
     from calib.validate import ValidationSettings, validate
 
     s = settings
@@ -106,9 +111,14 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
     model = out / "model"
     # The model carries the Meta-GLIS settings the demo validates: calibrate's defaults.
     calibration = MetaGLISSettings(budget=s.budget, n_initial=s.n_initial, delta=0.5, rbf_epsilon=0.5)
+    tick = progress("start selection experiments", None) if progress else None
     if not model_is_current(model, out / "dataset"):
-        train(out / "dataset", model, kind="autoencoder", calibration=calibration,
-              settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed})
+        train(out / "dataset", model, kind="autoencoder", calibration=calibration, start_plants=s.start_plants,
+              settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed},
+              workers=workers, start_progress=tick)
+    elif model_settings(model).stages == AUTO and s.start_plants:  # interrupted while choosing its start
+        choose_model_start(model, out / "dataset", plants=s.start_plants, workers=workers, progress=tick)
+    log(f"[2/4] {start_line(model)}")
 
     log(f"[3/4] {s.test_plants} new plants: Meta-GLIS vs GLIS in x, {s.budget} experiments each"
         + (f"; bound at alpha = {s.alpha}, delta = {s.delta}" if s.bounded else ""))

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -67,15 +67,55 @@ class Model:
 
 
 def train(dataset: Any, out: str | os.PathLike, *, kind: str = "autoencoder", settings: Any = None,
-          calibration: Any = None, callback: Any = None) -> Model:
+          calibration: Any = None, callback: Any = None, start_plants: int = 8, workers: int | None = None,
+          start_progress: Any = None) -> Model:
     """Fit an embedding of ``kind`` on a meta-dataset and save the model directory, with the
-    Meta-GLIS settings (``calibration``: MetaGLISSettings or mapping) that travel with it."""
+    Meta-GLIS settings (``calibration``: MetaGLISSettings or mapping) that travel with it.
+
+    With stages 'auto' (the default) the model then chooses how Meta-GLIS starts: both starts
+    run on ``start_plants`` selection plants of the dataset's family (calib.start; ``workers``
+    processes, ``start_progress(done, total)`` counts their experiments) and the winner is
+    stored in the model's settings. ``start_plants=0`` skips that: the model runs 'latent'."""
     from calib.embed.fit import train_model
+    from calib.staged import AUTO
 
     cal = _settings(MetaGLISSettings, calibration, "meta-glis")
-    emb, report = train_model(run_path(dataset), out, kind=kind, settings=settings, callback=callback)
+    if start_plants < 0:
+        raise ConfigError(f"start_plants must be >= 0, got {start_plants}")
+    dataset_dir = run_path(dataset)
+    spec = read_manifest(dataset_dir, "dataset").spec if cal.stages == AUTO and start_plants else None
+    if spec is not None:
+        from calib.problems import cached_family
+
+        cached_family(spec)  # a family that cannot be built is an error before the fit, not after
+    emb, report = train_model(dataset_dir, out, kind=kind, settings=settings, callback=callback)
+    from calib.start import START_FILE
+
+    (Path(out) / START_FILE).unlink(missing_ok=True)  # a choice of an earlier fit is not this one's
     save_model_settings(out, cal)
+    if spec is not None:
+        cal = replace(cal, stages=choose_model_start(out, dataset_dir, plants=start_plants, workers=workers,
+                                                     progress=start_progress).stages)
     return Model(Path(out), emb, report, cal)
+
+
+def choose_model_start(model: Any, dataset: Any = None, *, plants: int = 8, workers: int | None = None,
+                       progress: Any = None):
+    """Choose how the model's Meta-GLIS starts (calib.start) and store it in the model's settings
+    (the evidence in ``start.json``); ``dataset``: the model's by default. Returns the StartChoice."""
+    from calib.manifest import write_json
+    from calib.start import START_FILE, choose_start
+
+    model_dir = run_path(model)
+    dataset_dir = run_path(dataset) if dataset is not None else read_manifest(model_dir, "model").dataset_dir
+    if dataset_dir is None or not Path(dataset_dir).is_dir():
+        raise DataError(f"choosing the start of {model_dir} needs its training dataset ({dataset_dir or 'none named'})")
+    spec = read_manifest(dataset_dir, "dataset").spec
+    cal = model_settings(model_dir)
+    choice = choose_start(model_dir, dataset_dir, spec, cal, plants=plants, workers=workers, progress=progress)
+    write_json(Path(model_dir) / START_FILE, choice.to_dict())
+    save_model_settings(model_dir, replace(cal, stages=choice.stages))
+    return choice
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,8 @@ Each stage fixes what the one before cannot do:
    a search in x does.
 
 The rule that moves between stages (:class:`StageRule`, documented and measured by
-``bench/staged_ablation.py``): the start alternates the ``n_stored`` stored points with the
+``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points and ends
+after ``stored_patience`` in a row without a gain; with stage 2, the start alternates the ``n_stored`` stored points with the
 ``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
 decoder then costs half the start, not all of it); then stage 2 runs until ``patience``
 latent experiments in a row improved the best value by less than ``min_gain`` of the spread
@@ -30,8 +31,8 @@ stages wins on every family. Where the training optima are converged (Rosenbrock
 (20,000 experiments) the latent search alone is best and the local stage useless; on the curved
 family stored+local and the latent search trade places. All three, alternating, is
 within a few tenths of a percent of the best alternative on converged Rosenbrock, but worse
-than the latent search alone on the short-trained one, so MetaGLISSettings keeps the latent
-search alone as its default.
+than the latent search alone on the short-trained one. So the default ('auto') lets each model
+choose between 'stored+local' and 'latent' on selection plants (calib.start).
 """
 
 from __future__ import annotations
@@ -51,12 +52,22 @@ STAGE_NAMES = ("stored", "latent", "local")
 """The stages, in the order they run; ``MetaGLISSettings.stages`` names a subset joined by '+'."""
 
 
+AUTO = "auto"
+"""``stages`` of a model that chooses its own start (calib.start); without a choice, 'latent'."""
+
+
+def resolve_stages(stages: str) -> str:
+    """The stages a setting runs: 'auto' not yet chosen is the latent search alone."""
+    return "latent" if str(stages).strip() == AUTO else str(stages)
+
+
 def parse_stages(stages: str) -> tuple[str, ...]:
-    """('stored', 'latent', ...) from 'stored+latent+...'; order and spelling checked."""
+    """('stored', 'latent', ...) from 'stored+latent+...' or 'auto'; order and spelling checked."""
+    stages = resolve_stages(stages)
     names = tuple(s.strip() for s in str(stages).split("+") if s.strip())
     unknown = [s for s in names if s not in STAGE_NAMES]
     if unknown or not names:
-        raise ConfigError(f"stages must be a '+'-joined subset of {'+'.join(STAGE_NAMES)}, got {stages!r}")
+        raise ConfigError(f"stages must be 'auto' or a '+'-joined subset of {'+'.join(STAGE_NAMES)}, got {stages!r}")
     if list(names) != sorted(set(names), key=STAGE_NAMES.index):
         raise ConfigError(f"stages run in the order {'+'.join(STAGE_NAMES)}, each once; got {stages!r}")
     return names
@@ -267,6 +278,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         self._latent_used = 0
         self._stalled = 0
         self._local_stalled = 0
+        self._stored_stalled = 0
         self._next_stored = 0
         self._pending: deque[tuple[int, np.ndarray | None]] = deque()
         self.switches: dict[int, int] = {}
@@ -280,6 +292,10 @@ class StagedMetaGLIS(AskTellOptimizer):
 
     def _advance(self) -> None:
         n = len(self.history) + len(self._pending)
+        sp = self.settings.stored_patience
+        if sp is not None and self._stored_stalled >= sp and 1 in self._start[n:]:
+            # The stored list stopped paying: the rest of the start without it.
+            self._start = self._start[:n] + [k for k in self._start[n:] if k != 1]
         if n < len(self._start):  # the start: stored points (1) and latent design points (2)
             self._stage = self._start[n]
             return
@@ -356,3 +372,5 @@ class StagedMetaGLIS(AskTellOptimizer):
             self._stalled = 0 if gained else self._stalled + 1
         if stage == 3:
             self._local_stalled = 0 if gained else self._local_stalled + 1
+        if stage == 1 and len(ok):
+            self._stored_stalled = 0 if gained else self._stored_stalled + 1

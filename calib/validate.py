@@ -86,6 +86,9 @@ class ValidationSettings:
     outside: float = 0.0
     """If > 0, draw the plants outside the training box but within this fraction of each range
     beyond it (a generalisation check); 0 draws them from p(theta)."""
+    meta_glis: dict | None = None
+    """The Meta-GLIS settings this class has no field for (stage 1's length and patience, the local
+    search's step...): the model's, filled in by :meth:`with_calibration` (None: the defaults)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -117,19 +120,30 @@ class ValidationSettings:
         return replace(self, budget=budget, glis_budget=pick(self.glis_budget, budget),
                        n_initial=pick(self.n_initial, model.n_initial), initial=pick(self.initial, model.initial),
                        transform=pick(self.transform, model.transform), delta_glis=pick(self.delta_glis, model.delta),
-                       rbf_epsilon=pick(self.rbf_epsilon, model.rbf_epsilon), stages=pick(self.stages, model.stages))
+                       rbf_epsilon=pick(self.rbf_epsilon, model.rbf_epsilon), stages=pick(self.stages, model.stages),
+                       meta_glis=pick(self.meta_glis, _other_settings(model)))
 
     def calibration(self, seed: int = 0) -> MetaGLISSettings:
         """The Meta-GLIS settings this validation runs (the ones its bound covers)."""
-        return MetaGLISSettings(budget=self.budget, n_initial=min(self.n_initial, self.budget), initial=self.initial,
-                                transform=self.transform, delta=self.delta_glis, rbf_epsilon=self.rbf_epsilon, seed=seed,
-                                stages=self.stages)
+        return MetaGLISSettings(**(self.meta_glis or {}), budget=self.budget, n_initial=min(self.n_initial, self.budget),
+                                initial=self.initial, transform=self.transform, delta=self.delta_glis,
+                                rbf_epsilon=self.rbf_epsilon, seed=seed, stages=self.stages)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["methods"] = list(self.methods)
         d["extra_models"] = list(self.extra_models)
+        if d["meta_glis"] is None:
+            del d["meta_glis"]  # validations before the field existed keep their fingerprint
         return d
+
+
+_OWN_SETTINGS = ("budget", "n_initial", "initial", "transform", "delta", "rbf_epsilon", "seed", "stages")
+"""MetaGLISSettings fields a ValidationSettings has under its own name (delta: delta_glis)."""
+
+
+def _other_settings(model: MetaGLISSettings) -> dict[str, Any]:
+    return {k: v for k, v in asdict(model).items() if k not in _OWN_SETTINGS}
 
 
 # --- methods ----------------------------------------------------------------------------------

@@ -28,7 +28,9 @@ def train(
     restarts: Annotated[Optional[int], typer.Option(help="Short independent starts; the best one is trained on. Default 4 (1: a single start).")] = None,
     threads: Annotated[Optional[int], typer.Option(help="Torch CPU threads while training. Default 1 (fastest for these small batches); 0: torch's default.")] = None,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the weights, the instance split and the batch order.")] = 0,
-    calibration: Annotated[Optional[list[str]], typer.Option("--calibration", help="Meta-GLIS setting stored with the model, key=value (repeatable): budget, n_initial, initial, delta, rbf_epsilon, transform, log_offset, seed. calib calibrate and calib validate use them by default.")] = None,
+    calibration: Annotated[Optional[list[str]], typer.Option("--calibration", help="Meta-GLIS setting stored with the model, key=value (repeatable): budget, n_initial, initial, delta, rbf_epsilon, transform, log_offset, seed, stages, ... calib calibrate and calib validate use them by default.")] = None,
+    start_plants: Annotated[int, typer.Option("--start-plants", min=0, help="Selection plants on which the model chooses how Meta-GLIS starts (stored optima then a local search, or the latent search), each running both at the model's budget; 0: no choice, the latent search. Only with stages 'auto', the default.")] = 8,
+    workers: Annotated[Optional[int], typer.Option(help="Local worker processes for the selection plants (default: all cores).")] = None,
 ) -> None:
     """Train an embedding (autoencoder, linear decoder or PCA) on the best points of a meta-dataset."""
     from calib.errors import ConfigError
@@ -50,12 +52,19 @@ def train(
             raise ConfigError(f"options {ignored} do not apply to --kind pca")
     with progress_bar() as bar:
         task = bar.add_task(f"training {kind}", total=None, status="")
+        start: list = []
 
         def on_epoch(epoch: int, total: int, train_loss: float, val_loss: float) -> None:
             bar.update(task, completed=epoch, total=total, status=f"train loss {train_loss:.3g} val {val_loss:.3g}")
 
+        def on_start(done: int, total: int) -> None:
+            if not start:
+                start.append(bar.add_task("choosing the start: experiments", total=total, status=""))
+            bar.update(start[0], completed=done, total=total)
+
         model = train_model(dataset_dir, out, kind=kind, settings=values, callback=on_epoch,
-                            calibration=parse_options(calibration))
+                            calibration=parse_options(calibration), start_plants=start_plants, workers=workers,
+                            start_progress=on_start)
     emb, report = model.embedding, model.report
     line = f"{kind} n_z={emb.latent_dim}"
     if "final_train_loss" in report:
@@ -64,3 +73,6 @@ def train(
     line += (f"; RMS reconstruction error on {report['evaluated_on']} optima {report['rms_best']:.4g} "
              f"({report['rms_best_normalised']:.2%} of range) -> {out}")
     typer.echo(line)
+    from calib.start import start_line
+
+    typer.echo(start_line(out))

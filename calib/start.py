@@ -1,0 +1,160 @@
+"""How Meta-GLIS starts on a model's plants: from the stored optima, or with the latent search.
+
+No fixed start wins on every family (bench/staged_ablation.py, 30 held-out plants, budgets 5 to
+100). Where the training optima are converged (Rosenbrock, DE with 100,000 experiments) the
+exact stored optima of the nearest plants are within 0.1 % of the optimum, the decoder's
+reconstruction costs five times that, and the stored optima followed by a local search in x
+(``stored+local``) is never worse than any alternative. Where they are not (20,000 experiments)
+the decoder's denoised points are seven times better than the stored ones, and the latent
+search alone (``latent``) is best at every budget. A single plant cannot tell the two apart: its
+first stored point beats the first latent point on 60 % of the plants in both cases.
+
+So the model decides, once, before it is used: :func:`choose_start` runs both candidates on a
+few fresh plants drawn from p(theta) with a seed no sweep or validation uses (a selection set,
+not the plants any result is reported on), at the model's budget, and keeps the one that is
+lower at more (plant, budget) checkpoints; a tie keeps ``stored+local``, which costs nothing
+when the stored optima are good. ``calib train`` runs it and stores the choice in the model's
+Meta-GLIS settings, with the evidence in ``start.json``. Measured with 8 selection plants: it
+chooses ``stored+local`` on converged Rosenbrock (lower at 43 of 48 checkpoints) and on the
+curved family (26 of 48), ``latent`` on short-trained Rosenbrock (43 of 48).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from calib.errors import ConfigError
+
+CANDIDATES = ("stored+local", "latent")
+"""The starts :func:`choose_start` decides between (``MetaGLISSettings.stages``)."""
+
+SELECTION_SEED = 7919
+"""Seed of the selection plants' theta draw (sweeps use 0, validations 1000 and up)."""
+
+CHECKPOINTS = (5, 10, 20, 30, 50, 100)
+"""Budgets at which the candidates are compared (those up to the model's budget, and the budget)."""
+
+START_FILE = "start.json"
+"""File of a model directory with the evidence of its start."""
+
+
+@dataclass(frozen=True)
+class StartChoice:
+    """What :func:`choose_start` found."""
+
+    stages: str
+    """The chosen start (one of :data:`CANDIDATES`)."""
+    plants: int
+    budget: int
+    checkpoints: tuple[int, ...]
+    wins: dict[str, int]
+    """Per candidate: (plant, checkpoint) pairs where it was strictly lower than the other."""
+    best: dict[str, list[list[float]]]
+    """Per candidate: best value per plant (rows) and checkpoint (columns); inf where none succeeded."""
+
+    def summary(self) -> str:
+        other = next(c for c in CANDIDATES if c != self.stages)
+        total = self.plants * len(self.checkpoints)
+        return (f"Meta-GLIS starts with {self.stages!r}: lower than {other!r} at {self.wins[self.stages]} and higher "
+                f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {self.plants} selection plants")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "StartChoice":
+        best = {k: [[np.inf if v is None else v for v in row] for row in rows] for k, rows in d["best"].items()}
+        return cls(stages=d["stages"], plants=int(d["plants"]), budget=int(d["budget"]),
+                   checkpoints=tuple(d["checkpoints"]), wins=dict(d["wins"]), best=best)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["checkpoints"] = list(self.checkpoints)
+        d["best"] = {k: [[v if np.isfinite(v) else None for v in row] for row in rows] for k, rows in self.best.items()}
+        return d
+
+
+def checkpoints(budget: int) -> tuple[int, ...]:
+    return tuple(sorted({b for b in CHECKPOINTS if b < budget} | {int(budget)}))
+
+
+def decide(best: Mapping[str, np.ndarray]) -> tuple[str, dict[str, int]]:
+    """The candidate lower at more (plant, checkpoint) pairs (ties: the first candidate)."""
+    a, b = (np.asarray(best[c], dtype=float) for c in CANDIDATES)
+    wins = {CANDIDATES[0]: int((a < b).sum()), CANDIDATES[1]: int((b < a).sum())}
+    return (CANDIDATES[1] if wins[CANDIDATES[1]] > wins[CANDIDATES[0]] else CANDIDATES[0]), wins
+
+
+def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[str, Any], settings: Any, *,
+                 plants: int = 8, seed: int = SELECTION_SEED, workers: int | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> StartChoice:
+    """Run both :data:`CANDIDATES` of ``settings`` (the model's MetaGLISSettings) on ``plants``
+    plants drawn from p(theta) with ``seed``, and choose (module docstring). A failed experiment
+    counts as no value; a plant whose worker crashed is left out (all crashed: an error)."""
+    from calib.dataset.executors import Crash, run_tasks
+    from calib.problems import cached_family
+
+    if plants < 1:
+        raise ConfigError(f"the start needs at least one selection plant, got {plants}")
+    family = cached_family(dict(spec))
+    thetas = family.sample_theta(plants, seed)
+    points = checkpoints(int(settings.budget))
+    tasks = [{"plant": i, "theta": thetas[i].tolist(), "seed": seed, "spec": dict(spec), "settings": asdict(settings),
+              "model_dir": str(model_dir), "dataset_dir": str(dataset_dir), "checkpoints": list(points)}
+             for i in range(plants)]
+    total, done = plants * len(CANDIDATES) * int(settings.budget), 0
+    if progress:
+        progress(0, total)
+    rows: dict[int, dict[str, list[float]]] = {}
+    for task, out in run_tasks(tasks, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
+        done += len(CANDIDATES) * int(settings.budget)
+        if progress:
+            progress(done, total)
+        if not isinstance(out, Crash):
+            rows[int(task["plant"])] = out
+    if not rows:
+        raise ConfigError("every selection plant of the start crashed its worker; train with --start-plants 0 "
+                          "to keep the latent search without a selection")
+    order = sorted(rows)
+    best = {c: np.array([rows[i][c] for i in order], dtype=float) for c in CANDIDATES}
+    stages, wins = decide(best)
+    return StartChoice(stages=stages, plants=len(order), budget=int(settings.budget), checkpoints=points, wins=wins,
+                       best={c: best[c].tolist() for c in CANDIDATES})
+
+
+def run_selection_plant(task: Mapping[str, Any]) -> dict[str, list[float]]:
+    """Both candidates on one selection plant: best value at each checkpoint (a worker task)."""
+    from calib.calibrate import MetaGLISSettings, meta_glis
+    from calib.dataset.plan import plant_seeds
+    from calib.embed import load_embedding
+    from calib.history import drive
+    from calib.problems import cached_family
+    from calib.stored import load_stored
+
+    family = cached_family(task["spec"])
+    embedding = load_embedding(task["model_dir"])
+    stored = load_stored(task["dataset_dir"], task["spec"])
+    theta = np.asarray(task["theta"], dtype=float)
+    seed = plant_seeds(int(task["seed"]), int(task["plant"]))[0]
+    base = replace(MetaGLISSettings(**task["settings"]), seed=seed)
+    out = {}
+    for stages in CANDIDATES:
+        result = drive(meta_glis(embedding, replace(base, stages=stages), stored, theta), family, theta,
+                       base.budget, seed=seed)
+        best = np.asarray(result.best_so_far, dtype=float)
+        out[stages] = [float(best[min(b, len(best)) - 1]) if len(best) else float("inf") for b in task["checkpoints"]]
+    return out
+
+
+def start_line(model_dir: str | Path) -> str:
+    """One line on how the model's Meta-GLIS starts, and why."""
+    import json
+
+    from calib.calibrate import model_settings
+
+    path = Path(model_dir) / START_FILE
+    if path.is_file():
+        return StartChoice.from_dict(json.loads(path.read_text())).summary()
+    stages = model_settings(model_dir).stages
+    return f"Meta-GLIS runs stages {stages!r}" + (" (no start chosen: the latent search)" if stages == "auto" else "")
