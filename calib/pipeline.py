@@ -84,10 +84,10 @@ def train(dataset: Any, out: str | os.PathLike, *, kind: str = "autoencoder", se
         raise ConfigError(f"start_plants must be >= 0, got {start_plants}")
     dataset_dir = run_path(dataset)
     spec = read_manifest(dataset_dir, "dataset").spec if cal.stages == AUTO and start_plants else None
-    if spec is not None:
-        from calib.problems import cached_family
+    if spec is not None:  # a family or dataset the start cannot use is an error before the fit, not after
+        from calib.start import check_selection
 
-        cached_family(spec)  # a family that cannot be built is an error before the fit, not after
+        check_selection(dataset_dir, spec)
     emb, report = train_model(dataset_dir, out, kind=kind, settings=settings, callback=callback)
     from calib.start import START_FILE
 

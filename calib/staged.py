@@ -293,8 +293,9 @@ class StagedMetaGLIS(AskTellOptimizer):
     def _advance(self) -> None:
         n = len(self.history) + len(self._pending)
         sp = self.settings.stored_patience
-        if sp is not None and self._stored_stalled >= sp and 1 in self._start[n:]:
-            # The stored list stopped paying: the rest of the start without it.
+        if sp is not None and len(self.stages) > 1 and self._stored_stalled >= sp and 1 in self._start[n:]:
+            # The stored list stopped paying: the rest of the start without it (stage 1 alone is
+            # the stored-optima baseline, which runs its list to the end).
             self._start = self._start[:n] + [k for k in self._start[n:] if k != 1]
         if n < len(self._start):  # the start: stored points (1) and latent design points (2)
             self._stage = self._start[n]

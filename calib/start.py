@@ -86,6 +86,20 @@ def decide(best: Mapping[str, np.ndarray]) -> tuple[str, dict[str, int]]:
     return (CANDIDATES[1] if wins[CANDIDATES[1]] > wins[CANDIDATES[0]] else CANDIDATES[0]), wins
 
 
+def check_selection(dataset_dir: str | Path, spec: Mapping[str, Any]) -> None:
+    """Refuse, in one line, a dataset or family the selection cannot run on."""
+    from calib.dataset import load_dataset
+    from calib.errors import DataError
+    from calib.problems import cached_family
+
+    family = cached_family(dict(spec))
+    columns = set(load_dataset(dataset_dir).columns)
+    missing = [n for n in family.theta_space.names if f"theta.{n}" not in columns]
+    if missing:
+        raise DataError(f"{dataset_dir} has no theta columns for {missing[:3]}, so no start can be chosen on its "
+                        "stored optima; train with --start-plants 0 (the latent search)")
+
+
 def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[str, Any], settings: Any, *,
                  plants: int = 8, seed: int = SELECTION_SEED, workers: int | None = None,
                  progress: Callable[[int, int], None] | None = None) -> StartChoice:

@@ -1,0 +1,127 @@
+"""calib.start: a model chooses how Meta-GLIS starts, on selection plants, and keeps the choice."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.calibrate import model_settings
+from calib.start import CANDIDATES, START_FILE, StartChoice, checkpoints, decide, run_selection_plant, start_line
+
+
+def _model(root, name: str, de_budget: int, start_plants: int = 6):
+    """Rosenbrock n = 3, 12 training plants optimised by DE with ``de_budget`` experiments each."""
+    from calib.dataset import SweepSettings, run_sweep
+    from calib.pipeline import train
+
+    run_sweep({"name": "rosenbrock", "options": {"n": 3}}, root / name / "dataset", n=12, seed=0, workers=1,
+              settings=SweepSettings(optimizer="de", budget=de_budget, keep=40))
+    train(root / name / "dataset", root / name / "model", kind="pca", settings={"latent_dim": 2},
+          calibration={"budget": 20}, start_plants=start_plants, workers=1)
+    return root / name / "model"
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    root = tmp_path_factory.mktemp("start")
+    # 1500 DE experiments reach the optimum of a 3-D Rosenbrock; 100 stop far from it, where the
+    # PCA's points (a least-squares plane through the noisy optima) are better than any of them.
+    return {"converged": _model(root, "converged", 1500), "short": _model(root, "short", 100)}
+
+
+def test_decide_counts_checkpoints_and_keeps_the_stored_start_on_a_tie():
+    a = np.array([[1.0, 0.5], [2.0, 2.0]])
+    b = np.array([[0.9, 0.6], [2.0, 1.0]])
+    assert decide(dict(zip(CANDIDATES, (a, b)))) == ("latent", {"stored+local": 1, "latent": 2})
+    assert decide(dict(zip(CANDIDATES, (a, a)))) == ("stored+local", {"stored+local": 0, "latent": 0})
+    assert checkpoints(20) == (5, 10, 20) and checkpoints(7) == (5, 7) and checkpoints(3) == (3,)
+
+
+@pytest.mark.parametrize("which, expected", [("converged", "stored+local"), ("short", "latent")])
+def test_the_model_starts_where_its_selection_plants_were_better(models, which, expected):
+    model = models[which]
+    assert model_settings(model).stages == expected
+    choice = StartChoice.from_dict(json.loads((model / START_FILE).read_text()))
+    assert choice.stages == expected and choice.plants == 6 and choice.checkpoints == (5, 10, 20)
+    # The stored evidence is what decides: recounting it gives the choice and the win counts.
+    assert decide({c: np.array(choice.best[c]) for c in CANDIDATES}) == (expected, choice.wins)
+    assert choice.wins[expected] > choice.wins[next(c for c in CANDIDATES if c != expected)]
+    assert start_line(model).startswith(f"Meta-GLIS starts with {expected!r}: lower than")
+
+
+def test_the_evidence_is_the_candidates_real_values(models):
+    from calib.calibrate import MetaGLISSettings
+    from calib.problems import cached_family
+    from calib.start import SELECTION_SEED
+
+    model = models["short"]
+    manifest = json.loads((model / "manifest.json").read_text())
+    dataset = manifest["inputs"]["dataset_dir"]
+    spec = {"name": "rosenbrock", "options": {"n": 3}}
+    theta = cached_family(spec).sample_theta(6, SELECTION_SEED)[2]
+    settings = {**json.loads((model / "metaglis.json").read_text()), "stages": "auto"}
+    again = run_selection_plant({"plant": 2, "theta": theta.tolist(), "seed": SELECTION_SEED, "spec": spec,
+                                 "settings": settings, "model_dir": str(model), "dataset_dir": dataset,
+                                 "checkpoints": [5, 10, 20]})
+    choice = json.loads((model / START_FILE).read_text())
+    for c in CANDIDATES:
+        np.testing.assert_array_equal(again[c], choice["best"][c][2])
+    assert MetaGLISSettings(**settings).budget == 20
+
+
+def test_calibrate_runs_the_chosen_start(models):
+    from calib.pipeline import calibrate_plant
+    from calib.stored import load_stored
+
+    from calib.problems import cached_family
+
+    model = models["converged"]
+    theta = cached_family({"name": "rosenbrock", "options": {"n": 3}}).sample_theta(1, 99)[0]
+    cal = calibrate_plant(model, theta)
+    assert cal.settings.stages == "stored+local"
+    frame = cal.result.history
+    stage = frame["stage"].to_numpy()
+    assert stage[0] == 1 and set(stage) <= {1, 3} and (np.diff(stage) >= 0).all()
+    manifest = json.loads((model / "manifest.json").read_text())
+    stored = load_stored(manifest["inputs"]["dataset_dir"], {"name": "rosenbrock", "options": {"n": 3}})
+    first = frame[frame["stage"] == 1][["x.x1", "x.x2", "x.x3"]].to_numpy()
+    np.testing.assert_array_equal(first, stored.ordered_for(np.array(theta))[: len(first)])
+
+
+def test_a_model_without_a_choice_runs_the_latent_search_and_can_choose_later(tmp_path):
+    from calib.pipeline import choose_model_start
+
+    model = _model(tmp_path, "later", 1500, start_plants=0)
+    assert model_settings(model).stages == "auto" and not (model / START_FILE).exists()
+    assert start_line(model).endswith("(no start chosen: the latent search)")
+    counted = []
+    choice = choose_model_start(model, plants=3, workers=1, progress=lambda d, t: counted.append((d, t)))
+    assert model_settings(model).stages == choice.stages == "stored+local"
+    # Progress counts experiments: 3 plants x 2 starts x 20, from 0 to all of them.
+    assert counted[0] == (0, 120) and counted[-1] == (120, 120)
+
+
+def test_validation_runs_the_models_own_stage_settings(models, tmp_path):
+    """A validation of a model runs (and its bound covers) every Meta-GLIS setting of the model,
+    not only those ValidationSettings names: here stage 1's length and patience."""
+    from calib.calibrate import covered, save_model_settings
+    import shutil
+    from dataclasses import replace
+
+    from calib.validate import ValidationSettings, validate
+
+    model = tmp_path / "model"
+    shutil.copytree(models["converged"], model)
+    save_model_settings(model, replace(model_settings(model), n_stored=3, stored_patience=None))
+    s = ValidationSettings(plants=2, seed=1000, budget=12, reference="de", reference_budget=300,
+                           methods=("meta-glis",), require_bound=False)
+    validate(model, tmp_path / "v", s, workers=1)
+    h = pd.read_parquet(tmp_path / "v" / "history.parquet")
+    mg = h[h["method"] == "meta-glis"]
+    assert mg.groupby("plant")["stage"].apply(lambda st: int((st == 1).sum())).eq(3).all()
+    manifest = json.loads((tmp_path / "v" / "manifest.json").read_text())
+    assert manifest["covers"] == {**covered(model_settings(model)), "budget": 12}
+    assert manifest["covers"]["n_stored"] == 3 and "stored_patience" not in manifest["covers"]
