@@ -3,7 +3,8 @@
 Runs (or resumes) a benchmark protocol's meta-dataset and autoencoder, then one validation on its
 held-out plants with, side by side on the same plants and experiment seeds:
 
-- ``meta-glis``: the default, stored optima -> latent GLIS -> local CMA-ES in x (calib.staged);
+- ``meta-glis``: the default, the start the model chose on its selection plants (calib.start):
+  ``stored+local`` or ``latent``;
 - ``meta-glis:stored`` (stage 1 only, the whole stored list: the same points as ``stored``),
   ``meta-glis:stored+latent`` (1+2), ``meta-glis:stored+local`` (1+3) and ``meta-glis:latent``
   (2 alone: calib's Meta-GLIS before the stages);
@@ -34,7 +35,8 @@ ABLATION = {
     "stages 1+2 (stored, latent)": "meta-glis:stored+latent",
     "stages 1+3 (stored, local)": "meta-glis:stored+local",
     "stage 2 alone (calib's Meta-GLIS so far)": "meta-glis:latent",
-    "stages 1+2+3 (the default)": "meta-glis",
+    "stages 1+2+3": "meta-glis:stored+latent+local",
+    "the default (the model's chosen start)": "meta-glis",
 }
 
 
@@ -46,7 +48,17 @@ def prepare(name: str, out: Path, workers: int) -> tuple[Path, Path]:
     run_sweep(dict(p.problem), out / "dataset", n=p.train_plants, seed=p.seed, workers=workers,
               settings=SweepSettings(optimizer=p.train_optimizer, budget=p.train_budget, keep=p.keep,
                                      optimizer_options=dict(p.train_options)))
-    return out / "dataset", _model(out / "dataset", out / "model-autoencoder", "autoencoder", p)
+    model = _model(out / "dataset", out / "model-autoencoder", "autoencoder", p, workers)
+    from calib.start import START_FILE
+
+    if not (model / START_FILE).is_file():  # a model fitted before models chose their start
+        from calib.benchmark import calibration_settings
+        from calib.calibrate import save_model_settings
+        from calib.pipeline import choose_model_start
+
+        save_model_settings(model, calibration_settings(p))
+        choose_model_start(model, out / "dataset", plants=p.start_plants, workers=workers)
+    return out / "dataset", model
 
 
 def relative_errors(history: pd.DataFrame, reference: str, budgets: tuple[int, ...]) -> pd.DataFrame:
@@ -73,8 +85,11 @@ def main(name: str, out: str, workers: int = 2) -> None:
     dataset, model = prepare(name, out_dir, workers)
     methods = tuple(dict.fromkeys(("meta-glis", *ALTERNATIVES, *ABLATION.values())))
     settings = replace(comparison_settings(p), methods=methods, extra_models=())
-    validate(model, out_dir / "test-staged", settings, dataset_dir=dataset, workers=workers)
-    history = pd.read_parquet(out_dir / "test-staged" / "history.parquet")
+    from calib.start import start_line
+
+    print(start_line(model))
+    validate(model, out_dir / "test-default", settings, dataset_dir=dataset, workers=workers)
+    history = pd.read_parquet(out_dir / "test-default" / "history.parquet")
     budgets = tuple(b for b in (5, 10, 20, 30, 50, 100) if b <= p.budget)
     err = relative_errors(history, p.reference, budgets)
     plants = history["plant"].nunique()
