@@ -48,16 +48,16 @@ def prepare(name: str, out: Path, workers: int) -> tuple[Path, Path]:
     run_sweep(dict(p.problem), out / "dataset", n=p.train_plants, seed=p.seed, workers=workers,
               settings=SweepSettings(optimizer=p.train_optimizer, budget=p.train_budget, keep=p.keep,
                                      optimizer_options=dict(p.train_options)))
-    model = _model(out / "dataset", out / "model-autoencoder", "autoencoder", p, workers)
+    from calib.benchmark import calibration_settings
+    from calib.calibrate import save_model_settings
     from calib.start import START_FILE
 
-    if not (model / START_FILE).is_file():  # a model fitted before models chose their start
-        from calib.benchmark import calibration_settings
-        from calib.calibrate import save_model_settings
-        from calib.pipeline import choose_model_start
-
+    model = out / "model-autoencoder"
+    if (model / "model.json").is_file() and not (model / START_FILE).is_file():
+        # A model fitted before models chose their start: the protocol's settings (as train
+        # writes them now), then _model chooses its start.
         save_model_settings(model, calibration_settings(p))
-        choose_model_start(model, out / "dataset", plants=p.start_plants, workers=workers)
+    model = _model(out / "dataset", model, "autoencoder", p, workers)
     return out / "dataset", model
 
 
