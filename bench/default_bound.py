@@ -70,6 +70,7 @@ def main() -> None:
     print(f"default of {model}: stages {model_settings(model).stages!r}, {len(tasks)} plants", flush=True)
     with get_context("forkserver").Pool(a.workers) as pool:
         mine = pd.concat(pool.map(_plant, tasks, chunksize=8), ignore_index=True)
+    mine.to_parquet(Path.cwd() / "default-history.parquet")
     ref = history[history["method"] == s["reference"]].groupby("plant")["f"].min()
     runs = pd.concat([history[history["method"] != s["reference"]][["plant", "eval", "method", "f", "ok"]], mine])
     print("\nmedian / 90 % quantile of Psi (%) per budget")

@@ -66,11 +66,12 @@ class MetaGLISSettings:
     'data' (k-means representatives of all plants, as the 'data' initial design)."""
     n_stored: int = 20
     """Most stage-1 experiments: exact stored optima evaluated first (calib.staged)."""
-    stored_patience: int | None = 5
-    """Stage 1 ends early after this many stored points in a row without a gain (None: never).
-    Where the stored optima are converged every one of the nearest may be the best (Rosenbrock:
-    the best of the first 5 is spread evenly over them); where they are not, the first is best or
-    none is (the curved family: the first on 22 of 30 plants, and the stored list never improves)."""
+    stored_patience: int | None = 7
+    """With stages 'stored+local': after this many stored points in a row without a gain, the
+    local search starts and alternates with the rest of the stored list (None: the whole list
+    first). Where the stored optima are converged any of the nearest may be the best (Rosenbrock:
+    the best of the first 5 is spread evenly over them); on the curved family the first is best
+    on 22 of 30 plants and the list never improves on it."""
     patience: int = 10
     """Stage 2 ends after this many latent experiments in a row without a gain (calib.staged)."""
     min_gain: float = 0.01

@@ -14,8 +14,9 @@ Each stage fixes what the one before cannot do:
    a search in x does.
 
 The rule that moves between stages (:class:`StageRule`, documented and measured by
-``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points and ends
-after ``stored_patience`` in a row without a gain; with stage 2, the start alternates the ``n_stored`` stored points with the
+``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points; in
+``stored+local``, after ``stored_patience`` of them in a row without a gain, stage 3 starts and
+alternates with the rest of the list. With stage 2, the start alternates the ``n_stored`` stored points with the
 ``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
 decoder then costs half the start, not all of it); then stage 2 runs until ``patience``
 latent experiments in a row improved the best value by less than ``min_gain`` of the spread
@@ -279,6 +280,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         self._stalled = 0
         self._local_stalled = 0
         self._stored_stalled = 0
+        self._spread = False
         self._next_stored = 0
         self._pending: deque[tuple[int, np.ndarray | None]] = deque()
         self.switches: dict[int, int] = {}
@@ -293,11 +295,15 @@ class StagedMetaGLIS(AskTellOptimizer):
     def _advance(self) -> None:
         n = len(self.history) + len(self._pending)
         sp = self.settings.stored_patience
-        if sp is not None and len(self.stages) > 1 and self._stored_stalled >= sp and 1 in self._start[n:]:
-            # The stored list stopped paying: the rest of the start without it (stage 1 alone is
-            # the stored-optima baseline, which runs its list to the end).
-            self._start = self._start[:n] + [k for k in self._start[n:] if k != 1]
-        if n < len(self._start):  # the start: stored points (1) and latent design points (2)
+        if sp is not None and self._glis is None and "local" in self.stages and not self._spread \
+                and self._stored_stalled >= sp and 1 in self._start[n:]:
+            # The stored list stopped paying: the local search starts, alternating with the rest
+            # of the list (on a plant far from the nearest training plants a later stored point
+            # can still be far better than the neighbourhood of the best so far).
+            rest = self._start[n:].count(1)
+            self._start = self._start[:n] + [3, 1] * rest
+            self._spread = True
+        if n < len(self._start):  # the start: stored points (1), latent design points (2), local steps (3)
             self._stage = self._start[n]
             return
         if self._stage == 1:

@@ -185,3 +185,30 @@ def test_local_step_is_the_distance_to_the_nearest_good_point():
     assert local_step(X, X[0], lower, upper, 0.5, 0.01) == 0.01
     assert local_step(X[[0, 3]], X[0], lower, upper, 0.5, 0.02) == 0.02  # no other point: the largest step
     assert local_step(np.array([[0.5, 5.0], [0.5, 5.0 + 1e-9]]), X[0], lower, upper, 0.5, 0.02) == 1e-4
+
+
+def test_stored_then_local_alternates_once_the_stored_list_stops_paying(embedding, stored):
+    """stages 'stored+local': stage 1 until `stored_patience` stored points in a row brought no
+    gain, then a local step and the next stored point in turn until the list (n_stored) is
+    spent, then local steps only; the stored points stay the list in order."""
+    theta = np.array([0.5])
+    s = settings(stages="stored+local", budget=24, n_stored=8, stored_patience=2)
+    opt, res = staged_run(embedding, stored, s)
+    stages = [res.extra[i]["stage"] for i in range(s.budget)]
+    f = res.raw
+    stalled, end = 0, None
+    for i in range(1, 8):
+        stalled = 0 if StageRule.gained(f[:i].min(), f[i], f[:i], s.min_gain) else stalled + 1
+        if stalled == 2:
+            end = i + 1
+            break
+    assert end is not None and end < 8  # the nearest plants are best here: the list stops paying
+    rest = 8 - end
+    assert stages == [1] * end + [3, 1] * rest + [3] * (s.budget - end - 2 * rest)
+    ordered = stored.ordered_for(theta)
+    np.testing.assert_array_equal(res.X[np.array(stages) == 1], ordered[:8])
+    # Without a patience the whole list comes first; with a latent stage the patience is unused.
+    _, whole = staged_run(embedding, stored, settings(stages="stored+local", budget=12, n_stored=8, stored_patience=None))
+    assert [whole.extra[i]["stage"] for i in range(12)] == [1] * 8 + [3] * 4
+    _, latent = staged_run(embedding, stored, settings(n_stored=3, stored_patience=1))
+    assert [latent.extra[i]["stage"] for i in range(6)] == [1, 2, 1, 2, 1, 2]

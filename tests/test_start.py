@@ -84,7 +84,7 @@ def test_calibrate_runs_the_chosen_start(models):
     assert cal.settings.stages == "stored+local"
     frame = cal.result.history
     stage = frame["stage"].to_numpy()
-    assert stage[0] == 1 and set(stage) <= {1, 3} and (np.diff(stage) >= 0).all()
+    assert stage[0] == 1 and set(stage) <= {1, 3}
     manifest = json.loads((model / "manifest.json").read_text())
     stored = load_stored(manifest["inputs"]["dataset_dir"], {"name": "rosenbrock", "options": {"n": 3}})
     first = frame[frame["stage"] == 1][["x.x1", "x.x2", "x.x3"]].to_numpy()

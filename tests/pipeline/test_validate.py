@@ -184,29 +184,23 @@ def test_a_second_validation_into_a_directory_being_written_is_refused(rosen_run
 
 def test_the_staged_meta_glis_records_its_stages(val):
     from calib.calibrate import MetaGLISSettings
-    from calib.staged import StageRule
+    from calib.staged import _alternate
 
     out, _, _ = val
     h = pd.read_parquet(out / "history.parquet")
     staged = h[h["method"] == "meta-glis:stored+latent+local"]
-    n, patience = MetaGLISSettings().n_stored, MetaGLISSettings().stored_patience
+    n = MetaGLISSettings().n_stored
     assert (staged[staged["eval"] == 0]["stage"] == 1).all() and staged["stage"].isin([1, 2, 3]).all()
-    # The stored-optima stage evaluates the same points as the stored-optima baseline, in order,
-    # until n_stored or until stored_patience of them in a row brought no gain.
+    # The stored-optima stage evaluates the same points as the stored-optima baseline, in order
+    # (with a latent stage, all n_stored of them: stage 1's patience is for stored+local).
     xs = [c for c in h.columns if c.startswith("x.")]
     for plant, rows in h.groupby("plant"):
         mine = rows[(rows["method"] == "meta-glis:stored+latent+local") & (rows["stage"] == 1)].sort_values("eval")[xs].to_numpy()
         stored = rows[rows["method"] == "stored"].sort_values("eval")[xs].to_numpy()[:n]
-        assert min(patience + 1, len(stored)) <= len(mine) <= min(n, len(stored))
         np.testing.assert_array_equal(mine, stored[: len(mine)])
-        # Stage 1 ended where the rule says: `patience` stored points in a row without a gain.
-        run = rows[rows["method"] == "meta-glis:stored+latent+local"].sort_values("eval")
-        f, st, stalled = run["f"].to_numpy(), run["stage"].to_numpy(), 0
-        for i in np.flatnonzero(st == 1)[1:]:
-            gained = StageRule.gained(f[:i].min(), f[i], f[:i], MetaGLISSettings().min_gain)
-            stalled = 0 if gained else stalled + 1
-        if len(mine) < min(n, len(stored)):
-            assert stalled == patience
+        # The start alternates them with the latent design; n_stored outlasts this budget of 12.
+        kinds = rows[rows["method"] == "meta-glis:stored+latent+local"].sort_values("eval")["stage"].tolist()
+        assert kinds == _alternate(n, kinds.count(2))[: len(kinds)] and len(mine) == kinds.count(1)
     # A model without a chosen start ('auto') runs the latent search alone: decoded points from the first one.
     assert (h[h["method"] == "meta-glis"]["stage"] == 2).all()
 
