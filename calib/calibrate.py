@@ -68,8 +68,8 @@ class MetaGLISSettings:
     """Most stage-1 experiments: exact stored optima evaluated first (calib.staged)."""
     stored_patience: int | None = 7
     """With stages 'stored+local': after this many stored points in a row without a gain, the
-    local search starts and alternates with the rest of the stored list (None: the whole list
-    first). Where the stored optima are converged any of the nearest may be the best (Rosenbrock:
+    local search starts, the rest of the stored list coming in between with a doubling wait
+    (calib.staged; None: the whole list first). Where the stored optima are converged any of the nearest may be the best (Rosenbrock:
     the best of the first 5 is spread evenly over them); on the curved family the first is best
     on 22 of 30 plants and the list never improves on it."""
     patience: int = 10

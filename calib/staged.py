@@ -16,7 +16,8 @@ Each stage fixes what the one before cannot do:
 The rule that moves between stages (:class:`StageRule`, documented and measured by
 ``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points; in
 ``stored+local``, after ``stored_patience`` of them in a row without a gain, stage 3 starts and
-alternates with the rest of the list. With stage 2, the start alternates the ``n_stored`` stored points with the
+the rest of the list comes in between, after 1, 2, 4, ... local steps (the wait doubling with
+each stored point that brings no gain, back to 1 after one that does). With stage 2, the start alternates the ``n_stored`` stored points with the
 ``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
 decoder then costs half the start, not all of it); then stage 2 runs until ``patience``
 latent experiments in a row improved the best value by less than ``min_gain`` of the spread
@@ -281,6 +282,8 @@ class StagedMetaGLIS(AskTellOptimizer):
         self._local_stalled = 0
         self._stored_stalled = 0
         self._spread = False
+        self._since_stored = 0
+        self._backoff = 1
         self._next_stored = 0
         self._pending: deque[tuple[int, np.ndarray | None]] = deque()
         self.switches: dict[int, int] = {}
@@ -297,12 +300,11 @@ class StagedMetaGLIS(AskTellOptimizer):
         sp = self.settings.stored_patience
         if sp is not None and self._glis is None and "local" in self.stages and not self._spread \
                 and self._stored_stalled >= sp and 1 in self._start[n:]:
-            # The stored list stopped paying: the local search starts, alternating with the rest
-            # of the list (on a plant far from the nearest training plants a later stored point
-            # can still be far better than the neighbourhood of the best so far).
-            rest = self._start[n:].count(1)
-            self._start = self._start[:n] + [3, 1] * rest
-            self._spread = True
+            # The stored list stopped paying: the local search starts (see _after_stop).
+            self._start, self._spread, self._since_stored, self._backoff = self._start[:n], True, 0, 1
+        if self._spread and n >= len(self._start):
+            self._stage = self._after_stop()
+            return
         if n < len(self._start):  # the start: stored points (1), latent design points (2), local steps (3)
             self._stage = self._start[n]
             return
@@ -317,6 +319,17 @@ class StagedMetaGLIS(AskTellOptimizer):
                 and self._latent_used < self.rule.latent_cap(self.budget):
             # The local search stalled too: back to the latent search, which may find another basin.
             self._stage, self._stalled = 2, 0
+
+    def _after_stop(self) -> int:
+        """After stage 1 stopped early: local steps, with the next stored point after 1, 2, 4, ...
+        of them, the wait doubling with each stored point that brings no gain and back to 1 after
+        one that does. On a plant far from the nearest training plants a later stored point can
+        still be far better than the neighbourhood of the best so far (Rosenbrock, m = 1000: the
+        plants where the stored list kept improving); where the list never improves (the curved
+        family) it costs a few experiments."""
+        if self._next_stored < len(self._stored_x) and self._since_stored >= self._backoff:
+            return 1
+        return 3
 
     def _start_local(self) -> None:
         from calib.optim import make_optimizer
@@ -345,6 +358,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         stage = self._stage
         self.switches.setdefault(stage, len(self.history) + len(self._pending))
         if stage == 1:
+            self._since_stored = 0
             i, self._next_stored = self._next_stored, self._next_stored + 1
             z = np.asarray(self._glis.ask(), dtype=float) if self._glis is not None else None
             self._pending.append((1, z))
@@ -355,6 +369,7 @@ class StagedMetaGLIS(AskTellOptimizer):
             return np.clip(np.asarray(self.embedding.decode(z[None, :]), dtype=float)[0], self.lower, self.upper)
         if self._local is None:
             self._start_local()
+        self._since_stored += 1
         self._pending.append((3, None))
         return np.asarray(self._local.ask(), dtype=float)
 
@@ -381,3 +396,5 @@ class StagedMetaGLIS(AskTellOptimizer):
             self._local_stalled = 0 if gained else self._local_stalled + 1
         if stage == 1 and len(ok):
             self._stored_stalled = 0 if gained else self._stored_stalled + 1
+            if self._spread:
+                self._backoff = 1 if gained else 2 * self._backoff

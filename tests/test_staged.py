@@ -187,12 +187,13 @@ def test_local_step_is_the_distance_to_the_nearest_good_point():
     assert local_step(np.array([[0.5, 5.0], [0.5, 5.0 + 1e-9]]), X[0], lower, upper, 0.5, 0.02) == 1e-4
 
 
-def test_stored_then_local_alternates_once_the_stored_list_stops_paying(embedding, stored):
+def test_stored_then_local_backs_off_from_the_stored_list_once_it_stops_paying(embedding, stored):
     """stages 'stored+local': stage 1 until `stored_patience` stored points in a row brought no
-    gain, then a local step and the next stored point in turn until the list (n_stored) is
-    spent, then local steps only; the stored points stay the list in order."""
+    gain; then local steps, with the next stored point after 1, 2, 4, ... of them (the wait
+    doubling after each stored point without a gain, back to 1 after one with a gain), the stored
+    points staying the list in order."""
     theta = np.array([0.5])
-    s = settings(stages="stored+local", budget=24, n_stored=8, stored_patience=2)
+    s = settings(stages="stored+local", budget=30, n_stored=8, stored_patience=2)
     opt, res = staged_run(embedding, stored, s)
     stages = [res.extra[i]["stage"] for i in range(s.budget)]
     f = res.raw
@@ -203,10 +204,21 @@ def test_stored_then_local_alternates_once_the_stored_list_stops_paying(embeddin
             end = i + 1
             break
     assert end is not None and end < 8  # the nearest plants are best here: the list stops paying
-    rest = 8 - end
-    assert stages == [1] * end + [3, 1] * rest + [3] * (s.budget - end - 2 * rest)
+    assert stages[:end] == [1] * end
+    # Replay the back-off on the values the run got.
+    wait, since, left, expected = 1, 0, 8 - end, []
+    for i in range(end, s.budget):
+        if left and since >= wait:
+            expected.append(1)
+            left, since = left - 1, 0
+            gained = StageRule.gained(f[:i].min(), f[i], f[:i], s.min_gain)
+            wait = 1 if gained else 2 * wait
+        else:
+            expected.append(3)
+            since += 1
+    assert stages[end:] == expected and stages.count(1) < 8 + 1
     ordered = stored.ordered_for(theta)
-    np.testing.assert_array_equal(res.X[np.array(stages) == 1], ordered[:8])
+    np.testing.assert_array_equal(res.X[np.array(stages) == 1], ordered[: stages.count(1)])
     # Without a patience the whole list comes first; with a latent stage the patience is unused.
     _, whole = staged_run(embedding, stored, settings(stages="stored+local", budget=12, n_stored=8, stored_patience=None))
     assert [whole.extra[i]["stage"] for i in range(12)] == [1] * 8 + [3] * 4
