@@ -10,8 +10,14 @@ the same reference run), and prints the median and 90 % quantile of Psi per budg
 Psi_(k*) at the validation's alpha and delta, and the paired comparison (calib.compare) with
 each method the validation ran. The model must be the validation's (same meta-dataset).
 
-Measured on the m = 1000 run of bench/rosenbrock_bound.py (runs-rosen/rosenbrock-staged): see
-the numbers at the end of this docstring once run.
+Measured on the m = 1000 run of bench/rosenbrock_bound.py (converged Rosenbrock, DE reference
+with 100,000 experiments), the model having chosen 'stored+local' (48 of 48 checkpoints): the
+default's bound Psi_(943) at alpha 0.1, delta 0.05 is 0.271 % and its empirical 90 % quantile
+0.158 % (the staged stored+latent+local: 0.452 % and 0.306 %; the paper: 1.14 % and 0.68 %).
+Median Psi 0.099 / 0.084 / 0.071 / 0.063 / 0.046 / 0.024 % at 5 / 10 / 20 / 30 / 50 / 100
+experiments, the stored optima's 0.099 / 0.084 / 0.078 / 0.076 / 0.075 / 0.073 %; paired over the
+1000 plants the default is undecided against them at 10 to 50 (wins/ties/losses 71/908/21 at
+10, 709/123/168 at 30) and better at 100 (929/14/57). 40 s with 2 workers.
 """
 
 from __future__ import annotations

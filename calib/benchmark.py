@@ -272,6 +272,9 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
     log(f"[2/4] embeddings with n_z = {p.latent_dim}: {', '.join(kinds)}")
     models = {k: _model(out / "dataset", out / f"model-{k}", k, p, workers) for k in kinds}
     ae = models["autoencoder"]
+    from calib.start import start_line
+
+    log(f"[2/4] {start_line(ae)}")
     extra = [f"{how}={models[kind]}" for how, _, kind in (e.partition("=") for e in p.latent_searches)]
     log(f"[3/4] methods on {p.test_plants} held-out test plants, budget {p.budget}")
     base = comparison_settings(p, tuple(extra))

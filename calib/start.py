@@ -14,9 +14,11 @@ few fresh plants drawn from p(theta) with a seed no sweep or validation uses (a 
 not the plants any result is reported on), at the model's budget, and keeps the one that is
 lower at more (plant, budget) checkpoints; a tie keeps ``stored+local``, which costs nothing
 when the stored optima are good. ``calib train`` runs it and stores the choice in the model's
-Meta-GLIS settings, with the evidence in ``start.json``. Measured with 8 selection plants: it
-chooses ``stored+local`` on converged Rosenbrock (lower at 43 of 48 checkpoints) and on the
-curved family (26 of 48), ``latent`` on short-trained Rosenbrock (43 of 48).
+Meta-GLIS settings, with the evidence in ``start.json``. Measured with 8 selection plants
+(bench/staged_ablation.py): it chooses ``stored+local`` on converged Rosenbrock (lower at 48 of
+48 checkpoints) and on the curved family (32 of 48), ``latent`` on short-trained Rosenbrock (48
+of 48); on 30 held-out plants of each the default is then never worse than the stored optima,
+calib's latent Meta-GLIS, the paper's Meta-GLIS or GLIS in x at any budget from 5 to 100.
 """
 
 from __future__ import annotations
