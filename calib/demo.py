@@ -30,8 +30,9 @@ class DemoSettings:
 
     train_plants: int = 10
     """Training plants of the meta-dataset."""
-    train_budget: int = 100
-    """Closed-loop experiments per training plant (GLIS, as the authors)."""
+    train_budget: int = 80
+    """Closed-loop experiments per training plant (GLIS, as the authors); 80 rather than 100 pays
+    for the start selection within the demo's 10 minutes."""
     transfer: bool = True
     """Then try every training plant's best point on the other plants (calib.dataset.transfer)."""
     T_exp: float = 10.0
@@ -42,7 +43,7 @@ class DemoSettings:
     """Rank weight lambda of the autoencoder loss (the paper's MPC value)."""
     epochs: int = 1500
     """Autoencoder epoch cap (early stopping usually ends sooner)."""
-    start_plants: int = 4
+    start_plants: int = 3
     """Selection plants on which the model chooses how Meta-GLIS starts (calib.start)."""
     test_plants: int = 10
     """New plants calibrated by every method (m of the bound: at least
