@@ -143,14 +143,16 @@ CARTPOLE_MEDIUM = Protocol(
     # better than the stored optima on 10 of the 12 test plants.
     train_plants=24, train_optimizer="glis", train_budget=300, keep=100, transfer=True,
     latent_dim=3, lam=0.5, epochs=3000,
-    test_plants=12, budget=30, glis_budget=30, reference="glis", reference_budget=30,
+    # 24 held-out plants (issue 17): the figures above are from 12.
+    test_plants=24, budget=30, glis_budget=30, reference="glis", reference_budget=30,
     methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
     latent_searches=("meta-glis=linear", "meta-glis=pca"),
     # With 30 experiments, GLIS's default design of 2 n = 28 points would leave it two proposals.
     bound_plants=0, delta_glis=0.5, rbf_epsilon=0.5, budgets=(10, 20, 30), outside_plants=6, glis_n_initial=10,
     train_options={"delta": 0.5, "eps": 0.5},
 )
-"""The MPC case study at a size this 2-core machine finishes in about one and a half hours."""
+"""The MPC case study at a size this 2-core machine finishes in about two hours (24 training and
+24 held-out plants; the start selection adds 8 plants x 2 x 30 experiments)."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
                          bound_plants=300, transfer_nearest=24)

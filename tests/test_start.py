@@ -125,3 +125,19 @@ def test_validation_runs_the_models_own_stage_settings(models, tmp_path):
     manifest = json.loads((tmp_path / "v" / "manifest.json").read_text())
     assert manifest["covers"] == {**covered(model_settings(model)), "budget": 12}
     assert manifest["covers"]["n_stored"] == 3 and "stored_patience" not in manifest["covers"]
+
+
+def test_the_report_shows_the_start_and_its_evidence(models, tmp_path):
+    from calib.report import render_report
+
+    root = models["converged"].parent
+    render_report(root, tmp_path / "report.html")
+    import html as markup
+
+    html = markup.unescape((tmp_path / "report.html").read_text())
+    choice = StartChoice.from_dict(json.loads((models["converged"] / START_FILE).read_text()))
+    assert "How Meta-GLIS starts" in html and choice.summary() in html
+    a, b = (np.asarray(choice.best[c]) for c in CANDIDATES)
+    for j, budget in enumerate(choice.checkpoints):  # one row per budget with the win counts of that budget
+        assert f"<td>{budget}</td><td>{int((a[:, j] < b[:, j]).sum())}</td><td>{int((b[:, j] < a[:, j]).sum())}</td>" \
+            in html.replace("\n", "").replace(" ", "")

@@ -185,6 +185,7 @@ def model_section(run: Run, ctx: Context, sid: str) -> Section:
     if scalars:
         sec.add(Table("Training summary", ["quantity", "value"], scalars,
                       f"As the training run recorded it (errors on the {summary.get('evaluated_on', 'held-out')} instances)."))
+    start_table(sec, run)
     history = meta.get("history") or {}
     curves = {k: (np.arange(1, len(v) + 1), np.asarray(v, float)) for k, v in history.items()
               if isinstance(v, list) and v and all(isinstance(a, (int, float)) or a is None for a in v)}
@@ -207,6 +208,32 @@ def model_section(run: Run, ctx: Context, sid: str) -> Section:
                                  "Each column of A (box coordinates) scaled to unit length: which "
                                  "hyperparameters each latent coordinate moves."))
     return sec
+
+
+def start_table(sec: Section, run: Run) -> None:
+    """How the model's Meta-GLIS starts (calib.start): the choice and its evidence per budget."""
+    from calib.start import CANDIDATES, START_FILE, StartChoice
+
+    raw = run.json(START_FILE)
+    if not isinstance(raw, dict):
+        settings = run.json("metaglis.json")
+        stages = settings.get("stages") if isinstance(settings, dict) else None
+        if stages:
+            sec.intro.append(f"Meta-GLIS runs stages {stages!r}" + (
+                " (no start chosen: the latent search)." if stages == "auto" else "."))
+        return
+    choice = StartChoice.from_dict(raw)
+    sec.intro.append(choice.summary() + ".")
+    best = {c: np.asarray(choice.best[c], dtype=float) for c in CANDIDATES}
+    rows = []
+    for j, budget in enumerate(choice.checkpoints):
+        a, b = best[CANDIDATES[0]][:, j], best[CANDIDATES[1]][:, j]
+        rows.append([str(budget), str(int((a < b).sum())), str(int((b < a).sum())), fmt(float(np.median(a))),
+                     fmt(float(np.median(b)))])
+    sec.add(Table("How Meta-GLIS starts", ["budget", f"{CANDIDATES[0]} lower", f"{CANDIDATES[1]} lower",
+                                           f"median best, {CANDIDATES[0]}", f"median best, {CANDIDATES[1]}"], rows,
+                  f"Both starts on {choice.plants} selection plants drawn for the choice (lower is better); the "
+                  f"model keeps the one lower at more (plant, budget) pairs: {choice.stages!r}."))
 
 
 def latent_figures(sec: Section, view: Mapping[str, np.ndarray], variables: list[dict], ctx: Context) -> None:
