@@ -63,10 +63,11 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
     val, model = Path(a.validation), Path(a.model)
+    from calib.manifest import read_manifest
+
     manifest = json.loads((val / "manifest.json").read_text())
     s = manifest["settings"]
-    spec = {k: manifest["problem"][k] for k in ("name", "options")} if "spec" not in manifest["problem"] \
-        else manifest["problem"]["spec"]
+    spec = read_manifest(val, "validation").spec
     plants = pd.read_parquet(val / "plants.parquet")
     history = pd.read_parquet(val / "history.parquet")
     thetas = plants[[c for c in plants.columns if c.startswith("theta.")]].to_numpy(float)

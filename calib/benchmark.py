@@ -184,16 +184,13 @@ PROTOCOLS: dict[str, Protocol] = {
 
 
 def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None = None) -> Path:
-    from calib.calibrate import model_settings
     from calib.embed.fit import model_is_current
-    from calib.pipeline import choose_model_start, train
-    from calib.staged import AUTO
+    from calib.pipeline import finish_model_start, train
 
     # A model fitted before the dataset's transfer pass is refitted (a validation of the old
     # model then refuses to resume).
     if model_is_current(out, dataset):
-        if model_settings(out).stages == AUTO and p.start_plants:  # interrupted while choosing its start
-            choose_model_start(out, dataset, plants=p.start_plants, workers=workers)
+        finish_model_start(out, dataset, plants=p.start_plants, workers=workers)
         return out
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":

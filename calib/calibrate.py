@@ -69,9 +69,9 @@ class MetaGLISSettings:
     stored_patience: int | None = 7
     """With stages 'stored+local': after this many stored points in a row without a gain, the
     local search starts, the rest of the stored list coming in between with a doubling wait
-    (calib.staged; None: the whole list first). Where the stored optima are converged any of the nearest may be the best (Rosenbrock:
-    the best of the first 5 is spread evenly over them); on the curved family the first is best
-    on 22 of 30 plants and the list never improves on it."""
+    (calib.staged; None: the whole list first). Where the stored optima are converged any of the
+    nearest may be the best (Rosenbrock: the best of the first 5 is spread evenly over them); on
+    the curved family the first is best on 22 of 30 plants and the list never improves on it."""
     patience: int = 10
     """Stage 2 ends after this many latent experiments in a row without a gain (calib.staged)."""
     min_gain: float = 0.01

@@ -81,10 +81,8 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
     from calib.calibrate import MetaGLISSettings
     from calib.dataset import SweepSettings, run_sweep
     from calib.embed.fit import model_is_current
-    from calib.calibrate import model_settings
-    from calib.pipeline import choose_model_start, train
+    from calib.pipeline import finish_model_start, train
     from calib.report import render_report
-    from calib.staged import AUTO
     from calib.start import start_line
     from calib.validate import ValidationSettings, validate
 
@@ -117,8 +115,8 @@ def run_demo(out: str | Path, settings: DemoSettings = DemoSettings(), *, worker
         train(out / "dataset", model, kind="autoencoder", calibration=calibration, start_plants=s.start_plants,
               settings={"latent_dim": s.latent_dim, "lam": s.lam, "epochs": s.epochs, "seed": s.seed},
               workers=workers, start_progress=tick)
-    elif model_settings(model).stages == AUTO and s.start_plants:  # interrupted while choosing its start
-        choose_model_start(model, out / "dataset", plants=s.start_plants, workers=workers, progress=tick)
+    else:
+        finish_model_start(model, out / "dataset", plants=s.start_plants, workers=workers, progress=tick)
     log(f"[2/4] {start_line(model)}")
 
     log(f"[3/4] {s.test_plants} new plants: Meta-GLIS vs GLIS in x, {s.budget} experiments each"

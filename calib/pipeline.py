@@ -99,6 +99,16 @@ def train(dataset: Any, out: str | os.PathLike, *, kind: str = "autoencoder", se
     return Model(Path(out), emb, report, cal)
 
 
+def finish_model_start(model: Any, dataset: Any = None, *, plants: int = 8, workers: int | None = None,
+                       progress: Any = None) -> None:
+    """Choose the start of a model left at stages 'auto' (trained without a choice, or
+    interrupted while choosing it); nothing for a model that has one or ``plants=0``."""
+    from calib.staged import AUTO
+
+    if plants and model_settings(run_path(model)).stages == AUTO:
+        choose_model_start(model, dataset, plants=plants, workers=workers, progress=progress)
+
+
 def choose_model_start(model: Any, dataset: Any = None, *, plants: int = 8, workers: int | None = None,
                        progress: Any = None):
     """Choose how the model's Meta-GLIS starts (calib.start) and store it in the model's settings

@@ -17,8 +17,8 @@ The rule that moves between stages (:class:`StageRule`, documented and measured 
 ``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points; in
 ``stored+local``, after ``stored_patience`` of them in a row without a gain, stage 3 starts and
 the rest of the list comes in between, after 1, 2, 4, ... local steps (the wait doubling with
-each stored point that brings no gain, back to 1 after one that does). With stage 2, the start alternates the ``n_stored`` stored points with the
-``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
+each stored point that brings no gain, back to 1 after one that does). With stage 2, the start
+alternates the ``n_stored`` stored points with the ``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
 decoder then costs half the start, not all of it); then stage 2 runs until ``patience``
 latent experiments in a row improved the best value by less than ``min_gain`` of the spread
 between the median and the best value seen, or until it has used ``latent_share`` of the
@@ -305,7 +305,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         if self._spread and n >= len(self._start):
             self._stage = self._after_stop()
             return
-        if n < len(self._start):  # the start: stored points (1), latent design points (2), local steps (3)
+        if n < len(self._start):  # the start: stored points (1) and latent design points (2)
             self._stage = self._start[n]
             return
         if self._stage == 1:
@@ -395,6 +395,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         if stage == 3:
             self._local_stalled = 0 if gained else self._local_stalled + 1
         if stage == 1 and len(ok):
-            self._stored_stalled = 0 if gained else self._stored_stalled + 1
             if self._spread:
                 self._backoff = 1 if gained else 2 * self._backoff
+            else:
+                self._stored_stalled = 0 if gained else self._stored_stalled + 1

@@ -37,9 +37,6 @@ CANDIDATES = ("stored+local", "latent")
 SELECTION_SEED = 7919
 """Seed of the selection plants' theta draw (sweeps use 0, validations 1000 and up)."""
 
-CHECKPOINTS = (5, 10, 20, 30, 50, 100)
-"""Budgets at which the candidates are compared (those up to the model's budget, and the budget)."""
-
 START_FILE = "start.json"
 """File of a model directory with the evidence of its start."""
 
@@ -78,7 +75,10 @@ class StartChoice:
 
 
 def checkpoints(budget: int) -> tuple[int, ...]:
-    return tuple(sorted({b for b in CHECKPOINTS if b < budget} | {int(budget)}))
+    """Budgets at which the candidates are compared: a validation's report budgets up to ``budget``."""
+    from calib.validate import report_budgets
+
+    return tuple(report_budgets(budget))
 
 
 def decide(best: Mapping[str, np.ndarray]) -> tuple[str, dict[str, int]]:

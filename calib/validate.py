@@ -691,6 +691,11 @@ REPORT_BUDGETS = (5, 10, 20, 30, 50, 100)
 """Budgets at which :func:`results` reads each method's best value (those within its budget)."""
 
 
+def report_budgets(longest: int) -> list[int]:
+    """:data:`REPORT_BUDGETS` below ``longest``, and ``longest`` itself (none for 0)."""
+    return sorted({b for b in REPORT_BUDGETS if b < longest} | ({int(longest)} if longest else set()))
+
+
 def reference_is_baseline(history: pd.DataFrame, settings: Mapping[str, Any], short: int = 0) -> bool:
     """Whether the validation's reference run is compared like any other method: when it is no
     longer than the methods' own budgets (the demo's GLIS in x at 30). A far longer reference
@@ -719,7 +724,7 @@ def results(run_dir: str | Path, method: str = "meta-glis", seed: int = 0) -> tu
     runs = history if peer else history[history["method"] != reference]
     # The methods' budgets (a latent floor's long search is read at them too).
     longest = max(int(settings.get("budget") or 0), int(settings.get("glis_budget") or 0))
-    budgets = sorted({b for b in REPORT_BUDGETS if b < longest} | ({longest} if longest else set()))
+    budgets = report_budgets(longest)
     table = pd.DataFrame({b: best_at(runs, b).mean() for b in budgets})
     table.columns = [str(b) for b in budgets]
     ref = history[history["method"] == reference]

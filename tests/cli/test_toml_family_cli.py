@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -49,6 +50,19 @@ def test_validate_and_report_run_on_a_toml_family(dcmotor):
     history = pd.read_parquet(val / "history.parquet")
     assert set(history["method"]) == {"random", "meta-glis", "glis", "nearest"}
     assert history.groupby(["plant", "method"]).size().max() == 4
+    # calib train chose the start on this TOML family's own plants, and the validation ran it.
+    import json
+
+    from calib.start import CANDIDATES
+
+    choice = json.loads((dcmotor / "model" / "start.json").read_text())
+    assert choice["stages"] in CANDIDATES and choice["plants"] == 8 and choice["checkpoints"] == [4]
+    assert len(choice["best"]["latent"]) == 8 and all(np.isfinite(r[0]) for r in choice["best"]["latent"])
+    covers = json.loads((val / "manifest.json").read_text())["covers"]
+    assert covers["stages"] == choice["stages"]
+    stages = set(history[history["method"] == "meta-glis"]["stage"])
+    # 4 experiments: all stored points (fewer than the patience of 7), or all latent ones.
+    assert stages == ({1} if choice["stages"] == "stored+local" else {2})
     # A method the family cannot serve is one line, before any experiment.
     bad = runner.invoke(app, ["validate", str(dcmotor / "model"), "-o", str(dcmotor / "v2"), "-m", "2", "--no-bound",
                               "--method", "glis-warm", "--workers", "1"])
