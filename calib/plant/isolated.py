@@ -26,7 +26,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import weakref
 from typing import Any
 
 from calib.errors import CalibError, ExperimentTimeout, SimulationError
@@ -101,7 +100,11 @@ class IsolatedWorker:
             [sys.executable, "-m", "calib.plant.isolated"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             env=env, close_fds=True,
         )
-        self._finalizer = weakref.finalize(self, _stop, self._proc, self._tmp)
+        # multiprocessing's finalizer, not weakref.finalize: a pool's workers leave through
+        # os._exit, which skips atexit (each left its child's folder behind), but they run these.
+        from multiprocessing.util import Finalize
+
+        self._finalizer = Finalize(self, _stop, args=(self._proc, self._tmp), exitpriority=10)
         _send(self._proc.stdin.fileno(), (self.factory, self.args))
         try:
             ready = self._reply(time.monotonic() + STARTUP_TIMEOUT, STARTUP_TIMEOUT, "starting")

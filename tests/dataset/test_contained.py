@@ -5,6 +5,9 @@ faulty family in faulty_family.py (a user's factory, not an FMU calib built)."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -112,3 +115,28 @@ def test_a_process_keeps_a_few_children_and_an_evicted_one_starts_again(tmp_path
     assert first._proc is None and last._proc.poll() is None  # the oldest was stopped, the newest runs
     assert families[0].evaluate(x, theta).value == pytest.approx(0.5)  # and starts again when used
     assert first._proc.poll() is None
+
+
+def test_a_parallel_sweep_leaves_no_temporary_folders(tmp_path):
+    # Pool workers leave through os._exit, which skips atexit: each used to leave its child's
+    # folder (with the child's FMU extraction) in the temporary directory, one per worker and run.
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    script = (
+        "from calib.dataset import SweepSettings, run_sweep\n"
+        "from faulty_family import write_plan\n"
+        "from pathlib import Path\n"
+        "if __name__ == '__main__':\n"
+        f"    root = Path({str(tmp_path)!r})\n"
+        "    plan = write_plan(root / 'plan.csv', [(0, 0.1), (0, 0.2), (0, 0.3)])\n"
+        "    spec = {'name': 'faulty_family:make', 'options': {'marker_dir': str(root), 'delay': 0.0}}\n"
+        "    s = run_sweep(spec, root / 'run', plan='table', plan_file=plan, workers=2,\n"
+        "                  settings=SweepSettings(optimizer='random', budget=2, keep=2))\n"
+        "    assert s.done == 3, s\n"
+    )
+    (tmp_path / "sweep.py").write_text(script)
+    done = subprocess.run([sys.executable, str(tmp_path / "sweep.py")], env=dict(os.environ, TMPDIR=str(tmp)),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert len(load_dataset(tmp_path / "run").groupby("instance")) == 3
+    assert sorted(p.name for p in tmp.iterdir() if p.name.startswith("calib-")) == []
