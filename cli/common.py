@@ -101,12 +101,17 @@ class LineProgress:
         import time
 
         task = self._tasks[task_id]
-        total = "?" if task["total"] is None else f"{task['total']:g}"
-        line = f"{task['description']}: {task['completed']:g}/{total}  {task.get('status', '')}".rstrip()
+        total = "?" if task["total"] is None else _count(task["total"])
+        line = f"{task['description']}: {_count(task['completed'])}/{total}  {task.get('status', '')}".rstrip()
         if line != task["printed"]:
             typer.echo(line, err=True)
             task["printed"] = line
         self._last = time.monotonic()
+
+
+def _count(value: float) -> str:
+    """A count as people write it: 100100000 stays 100100000, never 1.001e+08."""
+    return f"{int(value)}" if float(value).is_integer() else f"{value:g}"
 
 
 def _force_progress() -> bool:

@@ -63,3 +63,16 @@ def test_command_defaults_are_the_librarys():
     assert params["plants"] == lib.plants and params["budget"] is None  # None: the model's Meta-GLIS settings
     params = {p.name: p.default for p in typer.main.get_command(app).commands["calibrate"].params}
     assert all(params[k] is None for k in ("budget", "delta", "rbf_epsilon", "initial", "n_initial", "transform"))
+
+
+def test_progress_lines_off_a_terminal_write_counts_in_full(capsys, monkeypatch):
+    from calib_cli import common
+
+    monkeypatch.setattr(common, "LINE_EVERY", 0.0)
+    with common.LineProgress() as bar:
+        task = bar.add_task("validation experiments", total=None, status="1000 plants")
+        bar.update(task, completed=0, total=100_100_000)
+        bar.update(task, completed=2.5)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0] == "validation experiments: 0/100100000  1000 plants"
+    assert lines[-1] == "validation experiments: 2.5/100100000  1000 plants"
