@@ -20,12 +20,20 @@ stop at 0.60 s needs one at most 1.28x faster. Through the same timing model the
 where calib does: rand_04 at 2.80 s (525 iterations, 32.02 ms modelled; 31.1 ms measured there,
 its first measured overrun is at 24.13 s), rand_15 at 12.84 s.
 
+The plant: their loop integrated the cart-pole with scipy's vode (BDF) asked for the state every
+millisecond, which applies each new input late by vode's internal step (calib.plant.vode); the
+profile does the same on the FMU's equations. On the FMU itself (``-o plant=fmu``) 13 of the 16
+agree: rand_10 then runs to the end (2950 iterations in its hardest step, in OSQP 0.6.7 as in
+1.x, where their loop reaches the 4000 cap and fails) and J is off by 0.029 on average (0.083 at
+most) instead of 0.007 (0.027).
+
     python bench/authors_fidelity.py                         # profile=authors, all 22
     python bench/authors_fidelity.py -o profile=calib -o disturbance_std=1e-4   # calib's own loop
     python bench/authors_fidelity.py -o discretisation=zoh   # one part of the profile undone
+    python bench/authors_fidelity.py -o plant=fmu            # the FMU instead of their integrator
     python bench/authors_fidelity.py --ids rand_00,rand_05 --workers 2
 
-Takes about 1 minute on a quiet 2-core machine (the authors' loop: about 10 s per configuration).
+Takes about 1 minute on a quiet 2-core machine (the vode plant costs about 3 s a configuration) (the authors' loop: about 10 s per configuration).
 """
 
 from __future__ import annotations

@@ -137,6 +137,10 @@ class Profile:
     """The MPC's QP: 'calib' or 'pympc' (:attr:`calib.control.mpc.MPCSettings.formulation`)."""
     osqp: dict
     """OSQP settings over :class:`calib.control.mpc.OSQPOptions` (empty: calib's)."""
+    plant: str = "fmu"
+    """'fmu' (the FMU: fixed-step RK4, each input applied at once) or 'vode' (the FMU's equations
+    integrated as the authors' code did, each new input late by vode's internal step:
+    :mod:`calib.plant.vode`)."""
     c0: float | None = None
     """Timing constants of the profile, s and s per iteration and QP variable (None: this machine's)."""
     c_it: float | None = None
@@ -154,8 +158,9 @@ Their recorded outcomes for rand_06 (J 0.579), rand_07 (compute-time stop at 0.6
 (QP failure at 17.29 s) come out of their loop, run here, at 25 and at none of 50, 75, 100.
 Against their J, 25 brings calib's mean error over the 14 configurations that run to the end from
 0.077 (at the 100 used before) to 0.029 and its largest from 0.52 to 0.083
-(bench/authors_fidelity.py). rand_10 is the exception: its failure needs a 4000-iteration step
-that OSQP 1.x at 25 does not reach (2950 at the same step)."""
+(bench/authors_fidelity.py), and the vode plant (Profile.plant) to 0.007 and 0.027. rand_10's
+failure needs the vode plant too: on the FMU's trajectory the step at 17.29 s takes 2950
+iterations, in OSQP 0.6.7 as in 1.x (the QP sequence replayed in both), not their 4000."""
 AUTHORS_C0 = 360e-6
 """Per-step time of the authors' loop (Kalman update, pyMPC's vector updates, OSQP call), s."""
 AUTHORS_C_IT = 25.6e-9
@@ -171,7 +176,7 @@ EXPERIMENT_PROFILES = {
     # What the authors' code actually ran (../shared/authors-configs.md, bench/authors_fidelity.py).
     "authors": Profile(
         disturbance_std=1e-4, discretisation="euler", decoding="authors", first_input="cold_start",
-        accept_inaccurate=False, noise_stream="authors", formulation="pympc",
+        accept_inaccurate=False, noise_stream="authors", formulation="pympc", plant="vode",
         # OSQP 0.6.7's defaults as pyMPC left them; 0.6.7 picked the adaptive-rho interval from
         # measured time, the fixed one it picked (AUTHORS_RHO_INTERVAL) keeps runs reproducible.
         osqp={"alpha": 1.6, "check_termination": 25, "warm_start": "previous", "adaptive_rho_interval": AUTHORS_RHO_INTERVAL},
@@ -214,6 +219,8 @@ class CartPoleFamily(BaseFamily):
     - ``discretisation``: ``zoh`` or ``euler``.
     - ``first_input``: ``zero`` or ``cold_start``.
     - ``accept_inaccurate``: ``true`` or ``false``.
+    - ``plant``: ``fmu`` (the FMU) or ``vode`` (its equations under scipy's vode, as the authors
+      integrated theirs: :mod:`calib.plant.vode`).
     """
 
     name = "cartpole"
@@ -244,6 +251,7 @@ class CartPoleFamily(BaseFamily):
         discretisation: str | None = None,
         first_input: str | None = None,
         accept_inaccurate: bool | None = None,
+        plant: str | None = None,
     ):
         from calib.control.linear import DISCRETISATIONS
         from calib.loop import ExperimentSettings
@@ -255,6 +263,8 @@ class CartPoleFamily(BaseFamily):
             raise ConfigError(f"discretisation must be one of {sorted(DISCRETISATIONS)}, got {discretisation!r}")
         if accept_inaccurate is not None and not isinstance(accept_inaccurate, bool):
             raise ConfigError(f"accept_inaccurate must be true or false, got {accept_inaccurate!r}")
+        if plant is not None and plant not in ("fmu", "vode"):
+            raise ConfigError(f"plant must be 'fmu' or 'vode', got {plant!r}")
         if mpc_model not in ("true", "nominal"):
             raise ConfigError(f"mpc_model must be 'true' or 'nominal', got {mpc_model!r}")
         if reference not in PROFILES:
@@ -273,11 +283,12 @@ class CartPoleFamily(BaseFamily):
             "disturbance_std": float(prof.disturbance_std if disturbance_std is None else disturbance_std),
             # Stored as given: None keeps the spec of a default family what it was before profiles.
             "profile": profile, "discretisation": discretisation, "first_input": first_input,
-            "accept_inaccurate": accept_inaccurate,
+            "accept_inaccurate": accept_inaccurate, "plant": plant,
         }
         self.profile = prof
         self.discretisation = prof.discretisation if discretisation is None else discretisation
         self.accept_inaccurate = prof.accept_inaccurate if accept_inaccurate is None else accept_inaccurate
+        self.plant_kind = prof.plant if plant is None else plant
         # REFERENCE.md: 0.1 N. The authors' code meant the same but normalised its filter with
         # python-control's discrete impulse response, whose impulse has area 1 (height 1/dt):
         # the force it actually applied had a std of about 0.1 * 1 ms = 1e-4 N, which
@@ -350,14 +361,23 @@ class CartPoleFamily(BaseFamily):
         return self._model
 
     def plant(self, theta: np.ndarray):
-        """The FMU session of this process, set up for theta and the initial state."""
+        """The plant of this process (the FMU session, or its equations under vode), set up for
+        theta and the initial state."""
+        start = dict(zip(THETA_NAMES, map(float, theta)))
+        start.update(zip(("p0", "v0", "psi0", "w0"), X0_PLANT))
+        if self.plant_kind == "vode":
+            from calib.plant.vode import VodePlant
+
+            model = self.model()
+            if self._plant is None:
+                self._plant = VodePlant(model, outputs=["p", "psi"])
+            self._plant.configure(model.parameter_vector(start))
+            return self._plant
         from calib.loop import SessionPlant
         from calib.plant import FMUPlant
 
         if self._plant is None:
             self._plant = SessionPlant(FMUPlant(self.fmu_path), inputs=["F"], outputs=["p", "psi"])
-        start = dict(zip(THETA_NAMES, map(float, theta)))
-        start.update(zip(("p0", "v0", "psi0", "w0"), X0_PLANT))
         start["rk4_step"] = RK4_STEP
         self._plant.configure(start)
         return self._plant

@@ -128,6 +128,7 @@ def test_profile_sets_its_parts_and_keeps_the_default_spec():
     assert fam.settings.first_input == "cold_start" and fam.settings.noise_stream == "authors"
     assert fam.osqp.warm_start == "previous" and fam.osqp.check_termination == 25
     assert fam.timing.source == "profile authors"
+    assert type(fam.plant(THETA_O)).__name__ == "VodePlant" and fam.options["plant"] is None
     design = fam.design(GOOD_X, THETA_O)
     assert design.mpc.formulation == "pympc" and not design.mpc.accept_inaccurate
     # Forward Euler: Ad = I + A Ts, Bd = B Ts, so no Ts^2 / 2 input term on the position.
@@ -137,6 +138,10 @@ def test_profile_sets_its_parts_and_keeps_the_default_spec():
     assert mixed.options["disturbance_std"] == 0.1 and mixed.discretisation == "zoh"
     again = resolve_family(mixed.spec)
     assert again.spec == mixed.spec and again.discretisation == "zoh" and again.settings.noise_stream == "authors"
+    on_fmu = resolve_family({"name": "cartpole", "options": {"profile": "authors", "plant": "fmu", "T_exp": 1.0}})
+    assert type(on_fmu.plant(THETA_O)).__name__ == "SessionPlant" and on_fmu.spec["options"]["plant"] == "fmu"
+    with pytest.raises(ConfigError, match="plant must be 'fmu' or 'vode'"):
+        CartPoleFamily(plant="euler")
     with pytest.raises(ConfigError, match="profile"):
         CartPoleFamily(profile="paper")
     with pytest.raises(ConfigError, match="discretisation"):
@@ -171,15 +176,15 @@ def test_authors_profile_adapts_rho_at_the_interval_osqp_067_picked():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("config", ["rand_00", "rand_06", "rand_09", "rand_12", "good_Np60_Ts20", "warm"])
+@pytest.mark.parametrize("config", ["rand_00", "rand_06", "rand_09", "rand_10", "rand_12", "good_Np60_Ts20", "warm"])
 def test_authors_profile_reproduces_their_outcome(config):
     """Full 40 s experiments: their stop (reason and time) or, where none, their J within 0.3.
 
     One configuration per cause found (bench/authors_fidelity.py runs all 22): rand_00 kept its
     cart only with pyMPC's QP; rand_06 gets their J only at OSQP 0.6.7's adaptive-rho interval
-    (0.50 against 0.579; 0.06 at 100); rand_09 loses the pole at 0.69 s in both; the rest run to
-    the end. rand_10 (their QP 'solved inaccurate' at 17.29 s) is not among them: their loop
-    fails there only at interval 25, where OSQP 1.x needs 2950 iterations, not 4000.
+    (0.50 against 0.579; 0.06 at 100); rand_09 loses the pole at 0.69 s in both; rand_10's QP is
+    'solved inaccurate' at 17.29 s only on their integrator's trajectory (the vode plant; on the
+    FMU's the hardest step takes 2950 iterations, not the cap of 4000); the rest run to the end.
     """
     ref = AUTHORS_BY_ID[config]
     fam = CartPoleFamily(profile="authors")
