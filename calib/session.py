@@ -17,11 +17,13 @@ Layout of a session directory::
     RUN/training_optima.parquet   each training plant's best point (the report's reference)
     RUN/trajectories/trial-NNN.csv  measured trajectories told with --trajectory
 
-The optimiser is never stored: it is rebuilt by replaying the journal. Meta-GLIS is a seeded
-ask/tell object, so asking it again with the same told values proposes the same points; each
-replayed point is checked against the journal, so a changed model or calib is refused instead
-of silently continuing another search. The initial latent design is computed once, when the
-session starts, and stored, so a later change of the training dataset cannot change it.
+A session runs the model's Meta-GLIS (its stages: the start ``calib train`` chose, as ``calib
+calibrate`` runs it). The optimiser is never stored: it is rebuilt by replaying the journal.
+Meta-GLIS is a seeded ask/tell object, so asking it again with the same told values proposes the
+same points; each replayed point is checked against the journal, so a changed model or calib is
+refused instead of silently continuing another search. The stored optima of stage 1 and the
+initial latent design are computed once, when the session starts, and stored, so a later change
+of the training dataset cannot change them.
 """
 
 from __future__ import annotations
@@ -39,11 +41,12 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from calib.calibrate import MetaGLIS, MetaGLISSettings, latent_design
+from calib.calibrate import MetaGLISSettings, latent_design
 from calib.errors import ConfigError, DataError
 from calib.manifest import MANIFEST, read_manifest, write_json, write_manifest
 from calib.measured import closed_loop, read_trajectory, trajectory_evaluation
 from calib.problems.base import BaseFamily, Evaluation, Setting, settings_by_name
+from calib.staged import StagedMetaGLIS, parse_stages, stage_one_points
 
 KIND = "session"
 ASK_FILE = "ask.json"
@@ -166,11 +169,11 @@ class Calibration:
         th = None if theta is None else _theta_vector(family, theta)
         if settings is None:
             settings = session_settings(model_dir, {}, theta_known=th is not None)
-        if settings.stages != "latent":
-            raise ConfigError(f"an external session runs the latent Meta-GLIS only (stages 'latent'), got stages "
-                              f"{settings.stages!r}")
+        stages = parse_stages(settings.stages)
         if settings.initial == "nearest" and th is None:
             raise ConfigError("initial design 'nearest' needs the plant's theta; pass theta or use initial 'data'")
+        if "stored" in stages and settings.stored_points == "nearest" and th is None:
+            raise ConfigError("stored_points 'nearest' needs the plant's theta; pass theta or use stored_points 'data'")
         if th is not None:
             self.warning = outside_training(train_space, th)
             if self.warning:
@@ -179,12 +182,15 @@ class Calibration:
         stored = None
         if dataset and Path(dataset).is_dir():
             stored = load_stored(dataset, family.spec)
-        elif settings.initial != "lhs":
-            raise ConfigError(f"initial design {settings.initial!r} needs the training dataset, and "
-                              f"{dataset or 'none'} is not a directory; pass dataset= (--dataset) or use 'lhs'")
-        z0 = None
+        elif settings.initial != "lhs" or "stored" in stages:
+            what = f"stages {settings.stages!r}" if "stored" in stages else f"initial design {settings.initial!r}"
+            raise ConfigError(f"{what} needs the training dataset, and {dataset or 'none'} is not a directory; "
+                              "pass dataset= (--dataset)")
+        z0 = points = None
         if stored is not None:
             z0 = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, th)
+            if "stored" in stages:
+                points = stage_one_points(embedding, stored, settings, th)
         from calib.validate import _model_sha256
 
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -204,6 +210,7 @@ class Calibration:
                     "dataset_dir": None if not dataset else str(Path(dataset).resolve())},
             extra={"theta": None if th is None else th.tolist(), "warning": self.warning,
                    "initial_design": None if z0 is None else np.asarray(z0).tolist(),
+                   "stored_points": None if points is None else np.asarray(points).tolist(),
                    "signals": _signals(family), "training_theta_space": train_space},
         )
         self._load()
@@ -221,7 +228,7 @@ class Calibration:
         self.family = resolve_family(m["problem"]["spec"])
         self.names = self.family.x_space.names
         self.warning = self.warning or m.get("warning")
-        self._opt: MetaGLIS | None = None
+        self._opt: StagedMetaGLIS | None = None
         self._opt_told = 0
         self._opt_pending = False
 
@@ -329,7 +336,7 @@ class Calibration:
         self._opt_pending = True
         return Asked(len(told), x, opt.pending_z)
 
-    def _replayed(self, asked: list[Asked], told: list[Told]) -> MetaGLIS:
+    def _replayed(self, asked: list[Asked], told: list[Told]) -> StagedMetaGLIS:
         """Meta-GLIS after every told trial: rebuilt from the journal, or brought up to date
         when this object already holds it (another process may have told trials since)."""
         if self._opt is None or self._opt_told > len(told):
@@ -347,7 +354,7 @@ class Calibration:
             self._opt_told, self._opt_pending = k + 1, False
         return opt
 
-    def _fresh_optimizer(self) -> MetaGLIS:
+    def _fresh_optimizer(self) -> StagedMetaGLIS:
         from calib.embed import load_embedding
         from calib.validate import _model_sha256
 
@@ -356,8 +363,12 @@ class Calibration:
             raise DataError(f"the model in {self.model_dir} was refitted since this session started (its files "
                             "changed); its search cannot continue: start a new session")
         embedding = load_embedding(self.model_dir)
-        z0 = self.manifest.get("initial_design")
-        opt = MetaGLIS(embedding, self.settings, z0=None if z0 is None else np.asarray(z0, dtype=float))
+        z0, points = self.manifest.get("initial_design"), self.manifest.get("stored_points")
+        # The stage-1 list and the latent design were fixed when the session started: a changed
+        # training dataset cannot change the search.
+        opt = StagedMetaGLIS(embedding, self.settings, None, self.theta,
+                             points=None if points is None else np.asarray(points, dtype=float),
+                             design=None if z0 is None else np.asarray(z0, dtype=float))
         opt.set_failure_value(self.family.failure_value)  # what calib.optim.base.run sets
         return opt
 
@@ -490,13 +501,12 @@ def session_settings(model_dir: str | Path, changes: Mapping[str, Any], *, theta
     base = asdict(model_settings(model_dir))
     changes = dict(changes)
     changes.setdefault("initial", "nearest" if theta_known else "data")
-    # A session replays MetaGLIS, the latent search alone; the staged default (calib.staged) is
-    # not replayed yet, so the session's settings say what it runs (and which bounds cover it).
-    changes.setdefault("stages", "latent")
-    if changes["stages"] != "latent":
-        raise ConfigError(f"an external session runs the latent Meta-GLIS only (stages 'latent'), got stages "
-                          f"{changes['stages']!r}")
-    return settings_from_mapping(MetaGLISSettings, {**base, **changes}, owner="meta-glis")
+    if not theta_known:
+        changes.setdefault("stored_points", "data")
+    # The model's stages (the start it chose, calib.start), as ``calib calibrate`` runs them.
+    settings = settings_from_mapping(MetaGLISSettings, {**base, **changes}, owner="meta-glis")
+    parse_stages(settings.stages)  # a bad --stages is one line here, before the session starts
+    return settings
 
 
 def _family_spec(model: Mapping[str, Any], problem, options) -> dict[str, Any]:

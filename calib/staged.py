@@ -189,6 +189,14 @@ def stored_points(embedding: Any, stored: StoredOptima, n: int | None, how: str,
     return points if n is None else points[:n]
 
 
+def stage_one_points(embedding: Any, stored: StoredOptima, settings: Any, theta: np.ndarray | None) -> np.ndarray:
+    """The exact stored optima stage 1 of ``settings`` evaluates, in order: at most ``n_stored``
+    when a later stage follows, else every distinct one (``stages='stored'``)."""
+    later = len(parse_stages(settings.stages)) > 1
+    return stored_points(embedding, stored, settings.n_stored if later else None, settings.stored_points,
+                         settings.seed, theta)
+
+
 def _alternate(a: int, b: int) -> list[int]:
     """[1, 2, 1, 2, ...]: a ones and b twos, alternating while both last."""
     out = []
@@ -225,11 +233,13 @@ class StagedMetaGLIS(AskTellOptimizer):
 
     name = "meta-glis"
 
-    def __init__(self, embedding: Any, settings: Any, stored: StoredOptima, theta: np.ndarray | None = None,
-                 **glis_options: Any):
+    def __init__(self, embedding: Any, settings: Any, stored: StoredOptima | None, theta: np.ndarray | None = None,
+                 *, points: np.ndarray | None = None, design: np.ndarray | None = None, **glis_options: Any):
         """``settings``: a :class:`calib.calibrate.MetaGLISSettings` (its ``budget`` sets the
         stage-2 cap); ``stored``: the training optima (stage 1); ``theta``: the plant, for the
-        nearest stored optima."""
+        nearest stored optima. With ``stored`` None, ``points`` and ``design`` are the stage-1
+        list (:func:`stage_one_points`) and the latent design (:func:`latent_design`, None: the
+        Latin hypercube) computed before: an external session fixes both when it starts."""
         from calib.optim import make_optimizer
 
         space = embedding.x_space
@@ -241,8 +251,10 @@ class StagedMetaGLIS(AskTellOptimizer):
         nz = int(embedding.latent_dim)
         later = len(self.stages) > 1
         if "stored" in self.stages:
-            self._stored_x = stored_points(embedding, stored, settings.n_stored if later else None,
-                                           settings.stored_points, settings.seed, theta)
+            if stored is None and points is None:
+                raise ConfigError("the staged Meta-GLIS needs the training optima or its stage-1 points")
+            self._stored_x = (stage_one_points(embedding, stored, settings, theta) if stored is not None
+                              else np.asarray(points, dtype=float).reshape(-1, self.dim))
             if not later:
                 self.capacity = len(self._stored_x)
         else:
@@ -257,7 +269,10 @@ class StagedMetaGLIS(AskTellOptimizer):
             # training optima (on the curved family the search lost 12 points of median Psi at 30
             # experiments without it).
             zs = np.clip(np.asarray(embedding.encode(self._stored_x), dtype=float), 0.0, 1.0).reshape(-1, nz)
-            design = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
+            if stored is not None:
+                design = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
+            elif design is not None:
+                design = np.asarray(design, dtype=float).reshape(-1, nz)
             if design is not None and len(zs):
                 far = np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9
                 design = design[far]
@@ -352,6 +367,13 @@ class StagedMetaGLIS(AskTellOptimizer):
         super().set_failure_value(value)
         if self._glis is not None:
             self._glis.set_failure_value(value)
+
+    @property
+    def pending_z(self) -> np.ndarray | None:
+        """The latent point GLIS holds for the last asked x that is not told yet (None in stage 3
+        and without a latent stage); an external session records it when it asks."""
+        z = self._pending[-1][1] if self._pending else None
+        return None if z is None else z.copy()
 
     def ask(self) -> np.ndarray:
         self._advance()

@@ -118,10 +118,17 @@ def start(model_dir: Path, out: Path, *, problem, problem_option, theta, theta_v
     for w in caught:
         if "outside the training" in str(w.message):
             typer.echo(f"warning: {w.message}", err=True)
-    design = "all training optima" if settings.initial == "data" else (
-        "the nearest training plants" if settings.initial == "nearest" else "a Latin hypercube")
+    from calib.staged import parse_stages
+
+    stages = parse_stages(settings.stages)
+    if "stored" in stages:
+        source = "the nearest training plants" if settings.stored_points == "nearest" else "all training plants"
+        design = f"Meta-GLIS {'+'.join(stages)}, starting with the stored optima of {source}"
+    else:
+        design = "Meta-GLIS latent, initial design from " + ("all training optima" if settings.initial == "data" else (
+            "the nearest training plants" if settings.initial == "nearest" else "a Latin hypercube"))
     st = session.status()
     verb = f"continuing the session in {out} ({len(st.told)} experiments told)" if resumed else f"started a session in {out}"
-    typer.echo(f"{verb}: {settings.budget} experiments, initial design from {design}; "
+    typer.echo(f"{verb}: {settings.budget} experiments, {design}; "
                f"next: `calib ask {out}`, run the experiment, `calib tell {out} --cost J`")
     typer.echo(f"guarantee: {st.guarantee}")

@@ -22,7 +22,7 @@ THETA = FAMILY.sample_theta(1, seed=99)[0]
 
 
 def settings(initial: str = "data", budget: int = 9) -> MetaGLISSettings:
-    # A session runs the latent Meta-GLIS alone (the staged default is not replayed yet).
+    # The latent Meta-GLIS alone (the staged one: test_a_session_runs_the_staged_meta_glis_...).
     return MetaGLISSettings(budget=budget, n_initial=3, initial=initial, delta=0.1, rbf_epsilon=1.0, seed=4,
                             stages="latent")
 
@@ -164,3 +164,49 @@ def test_a_step_killed_half_way_leaves_a_session_that_continues(rosen_run, tmp_p
     assert len(pd.read_parquet(run / "history.parquet")) == 3
     again.tell(x, 0.5)
     assert again.history()["f"].tolist()[-1] == 0.5 and len(again.history()) == 4
+
+
+@pytest.mark.parametrize("stages", ["stored+local", "stored+latent+local"])
+def test_a_session_runs_the_staged_meta_glis_as_the_internal_run(rosen_run, tmp_path, stages):
+    import shutil
+
+    dataset = tmp_path / "dataset"
+    shutil.copytree(rosen_run["dataset"], dataset)
+    s = MetaGLISSettings(budget=14, n_initial=3, initial="nearest", n_stored=4, stored_patience=2, stages=stages,
+                         delta=0.1, rbf_epsilon=1.0, seed=4, local_popsize=4)
+    emb = load_embedding(rosen_run["pca"])
+    h = calibrate(FAMILY, THETA, emb, s, stored=load_stored(dataset, FAMILY.spec)).history
+    assert set(h["stage"]) >= {1, 3}  # the stored optima and the local search both run
+    run = tmp_path / "s"
+    session = Calibration(rosen_run["pca"], run, theta=THETA, settings=s, dataset=dataset)
+    asked = drive_session(session, 5)
+    # The stage-1 list was fixed when the session started: the dataset may go.
+    shutil.rmtree(dataset)
+    again = Calibration.open(run)
+    asked += drive_session(again, s.budget - 5)
+    np.testing.assert_array_equal(np.array(asked), h[[f"x.{n}" for n in FAMILY.x_space.names]].to_numpy())
+    assert again.best()[1] == h["f"].min()
+
+
+def test_a_session_takes_the_start_the_model_chose(rosen_run, tmp_path):
+    import shutil
+
+    from calib.calibrate import MODEL_SETTINGS
+    from calib.session import session_settings
+
+    model = tmp_path / "model"
+    shutil.copytree(rosen_run["pca"], model)
+    chosen = {**json.loads((model / MODEL_SETTINGS).read_text()), "stages": "stored+local"} \
+        if (model / MODEL_SETTINGS).is_file() else {"stages": "stored+local"}
+    (model / MODEL_SETTINGS).write_text(json.dumps(chosen))
+    known = session_settings(model, {}, theta_known=True)
+    assert (known.stages, known.stored_points, known.initial) == ("stored+local", "nearest", "nearest")
+    unknown = session_settings(model, {}, theta_known=False)
+    assert (unknown.stages, unknown.stored_points, unknown.initial) == ("stored+local", "data", "data")
+    with pytest.raises(ConfigError, match="stages"):
+        session_settings(model, {"stages": "local+stored"}, theta_known=True)
+    # Without theta the stored optima come from all training plants (k-means representatives).
+    session = Calibration(model, tmp_path / "s", settings=unknown)
+    x0 = session.ask()
+    best = load_stored(rosen_run["dataset"], FAMILY.spec).best_x[0]
+    assert any(np.array_equal(x0, b) for b in best)
