@@ -214,7 +214,8 @@ class CartPoleFamily(BaseFamily):
     - ``profile``: ``calib`` (default) or ``authors``: what the authors' code actually ran
       (:data:`EXPERIMENT_PROFILES`): 1e-4 N disturbance, their Ts flooring and tolerance order,
       forward Euler, OSQP 0.6.7's settings, the cold-start input applied over the first sample,
-      'solved inaccurate' as a QP failure, and timing constants fitted to their loop. The
+      'solved inaccurate' as a QP failure, the plant under their integrator (``plant=vode``) and
+      timing constants fitted to their loop. The
       options below and ``osqp``, ``c0``, ``c_it`` override single parts of it.
     - ``discretisation``: ``zoh`` or ``euler``.
     - ``first_input``: ``zero`` or ``cold_start``.
