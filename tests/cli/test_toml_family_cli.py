@@ -34,7 +34,7 @@ def dcmotor(tmp_path_factory) -> Path:
          "--workers", "1", "-o", str(root / "dataset")])
     _ok(["train", str(root / "dataset"), "-o", str(root / "model"), "--kind", "linear", "--latent-dim", "2",
          "--epochs", "30", "--restarts", "1", "--calibration", "budget=4", "--calibration", "n_initial=2",
-         "--calibration", "initial=lhs"])
+         "--calibration", "initial=lhs", "--start-plants", "3"])
     return root
 
 
@@ -56,8 +56,8 @@ def test_validate_and_report_run_on_a_toml_family(dcmotor):
     from calib.start import CANDIDATES
 
     choice = json.loads((dcmotor / "model" / "start.json").read_text())
-    assert choice["stages"] in CANDIDATES and choice["plants"] == 8 and choice["checkpoints"] == [4]
-    assert len(choice["best"]["latent"]) == 8 and all(np.isfinite(r[0]) for r in choice["best"]["latent"])
+    assert choice["stages"] in CANDIDATES and choice["plants"] == 3 and choice["checkpoints"] == [4]
+    assert len(choice["best"]["latent"]) == 3 and all(np.isfinite(r[0]) for r in choice["best"]["latent"])
     covers = json.loads((val / "manifest.json").read_text())["covers"]
     assert covers["stages"] == choice["stages"]
     stages = set(history[history["method"] == "meta-glis"]["stage"])

@@ -10,7 +10,7 @@ from calib.benchmark import ROSENBROCK_QUICK, format_table, run_protocol
 
 TINY = replace(ROSENBROCK_QUICK, train_plants=24, train_budget=8000, keep=100, epochs=300, test_plants=6,
                budget=30, glis_budget=30, reference_budget=8000, budgets=(10, 30), methods=("glis", "stored"),
-               latent_searches=("nelder-mead=pca", "floor=pca"))
+               latent_searches=("nelder-mead=pca", "floor=pca"), start_plants=2)
 
 
 @pytest.mark.slow
