@@ -44,6 +44,13 @@ def _operations() -> dict[int, Callable[..., str]]:
         "OP_EXP": _call("exp"), "OP_LOG": _call("log"), "OP_FABS": _call("fabs"), "OP_SINH": _call("sinh"),
         "OP_COSH": _call("cosh"), "OP_TANH": _call("tanh"), "OP_FMIN": _call("_fmin"), "OP_FMAX": _call("_fmax"),
         "OP_SIGN": _call("_sign"), "OP_FLOOR": _call("floor"), "OP_CEIL": _call("ceil"),
+        "OP_ASSIGN": lambda a: a,
+        # Comparisons and logic are 0.0 or 1.0 in CasADi, as here.
+        "OP_LT": lambda a, b: f"float({a} < {b})", "OP_LE": lambda a, b: f"float({a} <= {b})",
+        "OP_EQ": lambda a, b: f"float({a} == {b})", "OP_NE": lambda a, b: f"float({a} != {b})",
+        "OP_NOT": lambda a: f"float(not {a})", "OP_AND": lambda a, b: f"float(bool({a}) and bool({b}))",
+        "OP_OR": lambda a, b: f"float(bool({a}) or bool({b}))",
+        "OP_IF_ELSE_ZERO": lambda c, x: f"({x} if {c} else 0.0)",
     }
     return {getattr(ca, name): emit for name, emit in table.items() if hasattr(ca, name)}
 

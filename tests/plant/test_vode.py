@@ -41,6 +41,11 @@ def test_a_function_with_an_operation_it_does_not_know_is_left_to_casadi():
     assert python_function(ca.Function("f", [x], [ca.erf(x[0]) + x[1]])) is None
     both = python_function(ca.Function("g", [x], [ca.atan2(x[0], x[1]), ca.fmax(x[0], 0.5) * 2 - 1 / x[1]]))
     assert both([0.3, -0.7]) == ([math.atan2(0.3, -0.7)], [max(0.3, 0.5) * 2 - 1 / -0.7])
+    # A piecewise right-hand side (friction that switches with the sign of the velocity).
+    branch = ca.Function("h", [x], [ca.if_else(x[0] > x[1], x[0] ** 2, -x[1]) + (x[0] <= 0.1)])
+    fast = python_function(branch)
+    for point in ([0.3, -0.7], [-0.3, 0.7], [0.1, 0.1]):
+        assert fast(point)[0] == np.asarray(branch(point), dtype=float).ravel().tolist()
 
 
 def _fmu_run(inputs, dt):
