@@ -132,12 +132,32 @@ class VodePlant:
         return self._x0[self._y].copy()
 
     def step(self, u: np.ndarray, dt: float) -> np.ndarray:
-        solver = self._solver
         u = [float(v) for v in np.ravel(u)]
         for _ in range(max(1, int(round(dt / self.substep)))):
-            solver.set_f_params(u, self.p)
-            solver.integrate(self._t + self.substep)
+            before = self._solver.y.copy()
+            self._solver.set_f_params(u, self.p)
+            self._solver.integrate(self._t + self.substep)
+            if not self._solver.successful():
+                # vode's error test can fail down to its smallest step just after an input jump
+                # (scipy 1.15 on the cart-pole's warm start at 14.79 s; 1.17 and their 1.11 do not):
+                # start it again from the last good state, as a fresh integration would.
+                self._restart(before, u)
             self._t += self.substep
-        if not solver.successful() or not np.all(np.isfinite(solver.y)):
+        y = self._solver.y
+        if not np.all(np.isfinite(y)):
+            raise SimulationError(f"vode failed on {self.model.name} at t = {self._t:.3f} s (non-finite state)")
+        return y[self._y].copy()
+
+    def _restart(self, state: np.ndarray, u: list[float]) -> None:
+        import warnings
+
+        from scipy.integrate import ode
+
+        self._solver = ode(self._rhs).set_integrator("vode", method="bdf")
+        self._solver.set_initial_value(state, self._t)
+        self._solver.set_f_params(u, self.p)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the failure is handled here; vode's warning says nothing more
+            self._solver.integrate(self._t + self.substep)
+        if not self._solver.successful():
             raise SimulationError(f"vode failed on {self.model.name} at t = {self._t:.3f} s")
-        return solver.y[self._y].copy()
