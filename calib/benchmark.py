@@ -151,8 +151,11 @@ CARTPOLE_MEDIUM = Protocol(
     bound_plants=0, delta_glis=0.5, rbf_epsilon=0.5, budgets=(10, 20, 30), outside_plants=6, glis_n_initial=10,
     train_options={"delta": 0.5, "eps": 0.5},
 )
-"""The MPC case study at a size this 2-core machine finishes in about two hours (24 training and
-24 held-out plants; the start selection adds 8 plants x 2 x 30 experiments)."""
+"""The MPC case study at 24 training and 24 held-out plants: several hours on this 2-core machine.
+Measured on it: the sweep 200-630 s a plant (24 plants, 2 workers), the transfer pass 19 min, the
+start selection (8 plants x 2 x 30 experiments) 57 min beside other work, about 6 CPU-s an
+experiment: near-optimal controllers run the whole 40 s with long horizons. The test stage
+(24 plants x 9 methods x 30) is about 6,500 such experiments."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
                          bound_plants=300, transfer_nearest=24)

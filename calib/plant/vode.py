@@ -123,13 +123,17 @@ class VodePlant:
         self._t = 0.0
 
     def reset(self) -> np.ndarray:
+        self._t = 0.0
+        self._start(self._x0.copy(), [0.0] * len(self.model.inputs))
+        return self._x0[self._y].copy()
+
+    def _start(self, state: np.ndarray, u: list[float]) -> None:
+        """A fresh vode at ``state`` and the current time."""
         from scipy.integrate import ode
 
         self._solver = ode(self._rhs).set_integrator("vode", method="bdf")
-        self._solver.set_initial_value(self._x0.copy(), 0.0)
-        self._solver.set_f_params(np.zeros(len(self.model.inputs)), self.p)
-        self._t = 0.0
-        return self._x0[self._y].copy()
+        self._solver.set_initial_value(state, self._t)
+        self._solver.set_f_params(u, self.p)
 
     def step(self, u: np.ndarray, dt: float) -> np.ndarray:
         u = [float(v) for v in np.ravel(u)]
@@ -151,11 +155,7 @@ class VodePlant:
     def _restart(self, state: np.ndarray, u: list[float]) -> None:
         import warnings
 
-        from scipy.integrate import ode
-
-        self._solver = ode(self._rhs).set_integrator("vode", method="bdf")
-        self._solver.set_initial_value(state, self._t)
-        self._solver.set_f_params(u, self.p)
+        self._start(state, u)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the failure is handled here; vode's warning says nothing more
             self._solver.integrate(self._t + self.substep)
