@@ -190,16 +190,20 @@ def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None
     from calib.embed.fit import model_is_current
     from calib.pipeline import finish_model_start, train
 
+    # Only the autoencoder, the protocol's subject, chooses its start: the other latent spaces
+    # are compared by their latent search alone, so their start selection (an hour on the
+    # medium cart-pole) would be spent for nothing.
+    start_plants = p.start_plants if kind == "autoencoder" else 0
     # A model fitted before the dataset's transfer pass is refitted (a validation of the old
     # model then refuses to resume).
     if model_is_current(out, dataset):
-        finish_model_start(out, dataset, plants=p.start_plants, workers=workers)
+        finish_model_start(out, dataset, plants=start_plants, workers=workers)
         return out
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":
         settings["epochs"] = p.epochs
     # The model carries the Meta-GLIS settings the protocol validates: calibrate's defaults.
-    train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p), start_plants=p.start_plants,
+    train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p), start_plants=start_plants,
           workers=workers)
     return out
 

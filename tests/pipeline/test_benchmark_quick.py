@@ -28,6 +28,9 @@ def test_quick_rosenbrock_protocol(tmp_path):
     final = pd.read_parquet(tmp_path / "bench" / "test" / "final.parquet").pivot(index="plant", columns="method", values="best_f")
     assert np.all(final["floor[model-pca]"] <= final["nelder-mead[model-pca]"] * (1 + 1e-9))
     assert "meta-glis" in format_table(table)
+    # Only the subject model chooses its start; the PCA space is compared by its search alone.
+    assert (tmp_path / "bench" / "model-autoencoder" / "start.json").is_file()
+    assert not (tmp_path / "bench" / "model-pca" / "start.json").exists()
 
 
 def test_transfer_stage_feeds_the_embeddings_and_refits_older_models(tmp_path):
