@@ -133,6 +133,19 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         raise
 
 
+def files_sha256(folder: str | os.PathLike, exclude: tuple[str, ...] = ()) -> str:
+    """Checksum of the names and contents of a folder's files (not its subfolders, hidden files
+    or those named in ``exclude``)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in sorted(Path(folder).iterdir()):
+        if path.is_file() and path.name not in exclude and not path.name.startswith("."):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n")
 

@@ -10,6 +10,7 @@ it wrote. The CLI commands call these functions.
 from __future__ import annotations
 
 import os
+import shutil
 import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -89,9 +90,10 @@ def train(dataset: Any, out: str | os.PathLike, *, kind: str = "autoencoder", se
 
         check_selection(dataset_dir, spec)
     emb, report = train_model(dataset_dir, out, kind=kind, settings=settings, callback=callback)
-    from calib.start import START_FILE
+    from calib.start import START_FILE, START_PARTS
 
     (Path(out) / START_FILE).unlink(missing_ok=True)  # a choice of an earlier fit is not this one's
+    shutil.rmtree(Path(out) / START_PARTS, ignore_errors=True)
     save_model_settings(out, cal)
     if spec is not None:
         cal = replace(cal, stages=choose_model_start(out, dataset_dir, plants=start_plants, workers=workers,
@@ -114,7 +116,7 @@ def choose_model_start(model: Any, dataset: Any = None, *, plants: int = 8, work
     """Choose how the model's Meta-GLIS starts (calib.start) and store it in the model's settings
     (the evidence in ``start.json``); ``dataset``: the model's by default. Returns the StartChoice."""
     from calib.manifest import write_json
-    from calib.start import START_FILE, choose_start
+    from calib.start import START_FILE, START_PARTS, choose_start
 
     model_dir = run_path(model)
     dataset_dir = run_path(dataset) if dataset is not None else read_manifest(model_dir, "model").dataset_dir
@@ -125,6 +127,7 @@ def choose_model_start(model: Any, dataset: Any = None, *, plants: int = 8, work
     choice = choose_start(model_dir, dataset_dir, spec, cal, plants=plants, workers=workers, progress=progress)
     write_json(Path(model_dir) / START_FILE, choice.to_dict())
     save_model_settings(model_dir, replace(cal, stages=choice.stages))
+    shutil.rmtree(Path(model_dir) / START_PARTS, ignore_errors=True)  # start.json holds them now
     return choice
 
 

@@ -23,6 +23,7 @@ calib's latent Meta-GLIS, the paper's Meta-GLIS or GLIS in x at any budget from 
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -30,6 +31,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from calib.errors import ConfigError
+from calib.manifest import write_json
 
 CANDIDATES = ("stored+local", "latent")
 """The starts :func:`choose_start` decides between (``MetaGLISSettings.stages``)."""
@@ -39,6 +41,10 @@ SELECTION_SEED = 7919
 
 START_FILE = "start.json"
 """File of a model directory with the evidence of its start."""
+
+START_PARTS = ".start-parts"
+"""Folder of a model directory holding each finished selection plant until the choice is made,
+so an interrupted selection (an hour on the medium cart-pole) resumes plant by plant."""
 
 
 @dataclass(frozen=True)
@@ -110,25 +116,33 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
     counts as no value; a plant whose worker crashed is left out (all crashed: an error)."""
     from calib.dataset.executors import Crash, run_tasks
     from calib.problems import cached_family
+    from calib.staged import AUTO
 
     if plants < 1:
         raise ConfigError(f"the start needs at least one selection plant, got {plants}")
     family = cached_family(dict(spec))
     thetas = family.sample_theta(plants, seed)
     points = checkpoints(int(settings.budget))
-    tasks = [{"plant": i, "theta": thetas[i].tolist(), "seed": seed, "spec": dict(spec), "settings": asdict(settings),
+    # Each plant runs both candidates whatever the model's current stages are.
+    neutral = asdict(replace(settings, stages=AUTO))
+    tasks = [{"plant": i, "theta": thetas[i].tolist(), "seed": seed, "spec": dict(spec), "settings": neutral,
               "model_dir": str(model_dir), "dataset_dir": str(dataset_dir), "checkpoints": list(points)}
              for i in range(plants)]
-    total, done = plants * len(CANDIDATES) * int(settings.budget), 0
+    parts = Path(model_dir) / START_PARTS
+    fit = fit_digest(model_dir)
+    rows = {i: kept for i, kept in ((t["plant"], _kept_part(parts, t, fit)) for t in tasks) if kept is not None}
+    per_plant = len(CANDIDATES) * int(settings.budget)
+    total, done = plants * per_plant, len(rows) * per_plant
     if progress:
-        progress(0, total)
-    rows: dict[int, dict[str, list[float]]] = {}
-    for task, out in run_tasks(tasks, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
-        done += len(CANDIDATES) * int(settings.budget)
-        if progress:
-            progress(done, total)
+        progress(done, total)
+    todo = [t for t in tasks if t["plant"] not in rows]
+    for task, out in run_tasks(todo, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
+        done += per_plant
         if not isinstance(out, Crash):
             rows[int(task["plant"])] = out
+            write_json(parts / f"plant-{int(task['plant'])}.json", {"task": _part_key(task, fit), "best": out})
+        if progress:
+            progress(done, total)
     if not rows:
         raise ConfigError("every selection plant of the start crashed its worker; train with --start-plants 0 "
                           "to keep the latent search without a selection")
@@ -137,6 +151,30 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
     stages, wins = decide(best)
     return StartChoice(stages=stages, plants=len(order), budget=int(settings.budget), checkpoints=points, wins=wins,
                        best={c: best[c].tolist() for c in CANDIDATES})
+
+
+def fit_digest(model_dir: str | Path) -> str:
+    """Checksum of a model's fitted embedding (not its Meta-GLIS settings, start or manifest)."""
+    from calib.calibrate import MODEL_SETTINGS, VALIDATIONS
+    from calib.manifest import files_sha256
+
+    return files_sha256(model_dir, exclude=("manifest.json", VALIDATIONS, MODEL_SETTINGS, START_FILE))
+
+
+def _part_key(task: Mapping[str, Any], fit: str) -> dict[str, Any]:
+    # Everything the plant's result depends on: a part of another fit, dataset, theta draw or
+    # settings is not reused.
+    key = {k: v for k, v in task.items() if k != "model_dir"}
+    return json.loads(json.dumps({**key, "fit": fit}, sort_keys=True, default=str))
+
+
+def _kept_part(parts: Path, task: Mapping[str, Any], fit: str) -> dict[str, list[float]] | None:
+    path = parts / f"plant-{int(task['plant'])}.json"
+    try:
+        part = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return part["best"] if part.get("task") == _part_key(task, fit) else None
 
 
 def run_selection_plant(task: Mapping[str, Any]) -> dict[str, list[float]]:
@@ -165,8 +203,6 @@ def run_selection_plant(task: Mapping[str, Any]) -> dict[str, list[float]]:
 
 def start_line(model_dir: str | Path) -> str:
     """One line on how the model's Meta-GLIS starts, and why."""
-    import json
-
     from calib.calibrate import model_settings
 
     path = Path(model_dir) / START_FILE

@@ -620,16 +620,10 @@ def sample_outside(space: Space, n: int, seed: int, fraction: float) -> np.ndarr
 def _model_sha256(model_dir: Path) -> str:
     """Checksum of a model's fitted content (model.json, weights, its Meta-GLIS settings; not its
     manifest nor the list of its validations)."""
-    import hashlib
-
     from calib.calibrate import VALIDATIONS
+    from calib.manifest import files_sha256
 
-    h = hashlib.sha256()
-    for path in sorted(model_dir.iterdir()):
-        if path.is_file() and path.name not in ("manifest.json", VALIDATIONS) and not path.name.startswith("."):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
-    return h.hexdigest()
+    return files_sha256(model_dir, exclude=("manifest.json", VALIDATIONS))
 
 
 def _plant_number(task: Mapping[str, Any]) -> int:

@@ -141,3 +141,60 @@ def test_the_report_shows_the_start_and_its_evidence(models, tmp_path):
     for j, budget in enumerate(choice.checkpoints):  # one row per budget with the win counts of that budget
         assert f"<td>{budget}</td><td>{int((a[:, j] < b[:, j]).sum())}</td><td>{int((b[:, j] < a[:, j]).sum())}</td>" \
             in html.replace("\n", "").replace(" ", "")
+
+
+def test_an_interrupted_selection_resumes_from_its_finished_plants(tmp_path):
+    import shutil
+
+    from calib.pipeline import choose_model_start
+    from calib.start import START_PARTS
+
+    model = _model(tmp_path, "resume", 1500, start_plants=0)
+    fresh = tmp_path / "fresh"
+    shutil.copytree(model, fresh)
+    expected = choose_model_start(fresh, plants=3, workers=1)
+
+    def interrupt(done, total):
+        if done:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        choose_model_start(model, plants=3, workers=1, progress=interrupt)
+    parts = sorted((model / START_PARTS).glob("plant-*.json"))
+    assert [p.name for p in parts] == ["plant-0.json"]
+    assert model_settings(model).stages == "auto" and not (model / START_FILE).exists()
+
+    # The finished plant is taken from its part, not run again: progress starts at its 40
+    # experiments, and the choice matches the uninterrupted one.
+    counted = []
+    again = choose_model_start(model, plants=3, workers=1, progress=lambda d, t: counted.append((d, t)))
+    assert counted[0] == (40, 120) and counted[-1] == (120, 120)
+    assert again.to_dict() == expected.to_dict()
+    assert not (model / START_PARTS).exists()  # start.json holds the evidence now
+
+
+def test_a_part_is_reused_only_by_the_fit_it_was_run_for(tmp_path):
+    import shutil
+
+    from calib.pipeline import choose_model_start
+    from calib.start import START_PARTS
+
+    def interrupt(done, total):
+        if done:
+            raise KeyboardInterrupt
+
+    model = _model(tmp_path, "stale", 1500, start_plants=0)
+    with pytest.raises(KeyboardInterrupt):
+        choose_model_start(model, plants=2, workers=1, progress=interrupt)
+    other = tmp_path / "other"
+    shutil.copytree(model, other)
+    part = json.loads((model / START_PARTS / "plant-0.json").read_text())
+    ran = part["best"]
+    # Values no real run gives, under the part's own key, are taken as they are ...
+    part["best"] = {c: [-1e9] * len(v) for c, v in ran.items()}
+    (model / START_PARTS / "plant-0.json").write_text(json.dumps(part))
+    assert choose_model_start(model, plants=2, workers=1).best[CANDIDATES[0]][0] == [-1e9] * len(ran[CANDIDATES[0]])
+    # ... and under another fit's digest the plant runs again.
+    part["task"]["fit"] = "0" * 64
+    (other / START_PARTS / "plant-0.json").write_text(json.dumps(part))
+    assert choose_model_start(other, plants=2, workers=1).best[CANDIDATES[0]][0] == ran[CANDIDATES[0]]
