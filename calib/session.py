@@ -109,9 +109,10 @@ class Calibration:
         x = s.ask()                 # the same x until it is told
         s.tell(x, J)                # or s.tell(x, trajectory="measured.csv") / failed="reason"
 
-    theta is optional: without it the initial design is the encoded representative training
-    optima ('data'); with it (known or estimated) the optima of the nearest training plants
-    ('nearest'), and a theta outside the training distribution warns.
+    theta is optional: with it (known or estimated) the session runs the model's own Meta-GLIS
+    settings, as ``calib calibrate`` does, and a theta outside the training distribution warns;
+    without it whatever needs theta ('nearest' stored optima or initial design) takes all the
+    training plants instead ('data').
     """
 
     def __init__(
@@ -493,16 +494,17 @@ class Calibration:
 
 # --- pieces ---------------------------------------------------------------------------------------
 def session_settings(model_dir: str | Path, changes: Mapping[str, Any], *, theta_known: bool) -> MetaGLISSettings:
-    """The model's Meta-GLIS settings (those its validations cover) with ``changes``; the initial
-    design defaults to the nearest training plants when theta is known, all of them otherwise."""
+    """The model's Meta-GLIS settings (those its validations cover, and ``calib calibrate`` runs)
+    with ``changes``; without theta, the parts that need it use all training plants instead."""
     from calib.calibrate import model_settings
     from calib.settings import settings_from_mapping
 
     base = asdict(model_settings(model_dir))
     changes = dict(changes)
-    changes.setdefault("initial", "nearest" if theta_known else "data")
     if not theta_known:
         changes.setdefault("stored_points", "data")
+        if base["initial"] == "nearest":
+            changes.setdefault("initial", "data")
     # The model's stages (the start it chose, calib.start), as ``calib calibrate`` runs them.
     settings = settings_from_mapping(MetaGLISSettings, {**base, **changes}, owner="meta-glis")
     parse_stages(settings.stages)  # a bad --stages is one line here, before the session starts

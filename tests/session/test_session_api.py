@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.calibrate import MetaGLISSettings, calibrate
+from calib.calibrate import MetaGLISSettings, calibrate, model_settings
 from calib.embed import load_embedding
 from calib.errors import ConfigError, DataError
 from calib.problems.rosenbrock import RosenbrockFamily
@@ -146,7 +146,7 @@ def test_a_refitted_model_or_other_settings_are_refused(rosen_run, tmp_path):
 def test_theta_outside_the_training_box_warns(rosen_run, tmp_path):
     with pytest.warns(UserWarning, match="outside the training distribution: A="):
         s = Calibration(rosen_run["pca"], tmp_path / "s", theta=FAMILY.theta_space.upper * 1.2)
-    assert s.settings.initial == "nearest"
+    assert s.settings == model_settings(rosen_run["pca"])
     assert "outside the training" in Calibration.open(tmp_path / "s").warning
 
 
@@ -200,11 +200,17 @@ def test_a_session_takes_the_start_the_model_chose(rosen_run, tmp_path):
         if (model / MODEL_SETTINGS).is_file() else {"stages": "stored+local"}
     (model / MODEL_SETTINGS).write_text(json.dumps(chosen))
     known = session_settings(model, {}, theta_known=True)
-    assert (known.stages, known.stored_points, known.initial) == ("stored+local", "nearest", "nearest")
+    # With theta the session runs the model's settings, exactly those calib calibrate runs.
+    assert known == model_settings(model)
+    assert (known.stages, known.stored_points, known.initial) == ("stored+local", "nearest", "data")
     unknown = session_settings(model, {}, theta_known=False)
     assert (unknown.stages, unknown.stored_points, unknown.initial) == ("stored+local", "data", "data")
     with pytest.raises(ConfigError, match="stages"):
         session_settings(model, {"stages": "local+stored"}, theta_known=True)
+    # A model whose initial design needs theta keeps it with theta and falls back without.
+    (model / MODEL_SETTINGS).write_text(json.dumps({**chosen, "initial": "nearest"}))
+    assert session_settings(model, {}, theta_known=True).initial == "nearest"
+    assert session_settings(model, {}, theta_known=False).initial == "data"
     # Without theta the stored optima come from all training plants (k-means representatives).
     session = Calibration(model, tmp_path / "s", settings=unknown)
     x0 = session.ask()

@@ -133,5 +133,5 @@ def test_the_cli_and_the_python_api_continue_each_others_session(session, rosen_
 def test_an_out_of_distribution_theta_warns_at_the_start(rosen_run, tmp_path):
     r = invoke("calibrate", rosen_run["pca"], "-o", tmp_path / "ood", "--external", "--theta", "A=5000")
     assert r.exit_code == 0 and "warning: theta lies outside the training distribution: A=5000" in r.output
-    assert "initial design from the nearest training plants" in r.stdout
+    assert "initial design from all training optima" in r.stdout
     assert "A = 5000" in invoke("status", tmp_path / "ood").stdout
