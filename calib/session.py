@@ -66,6 +66,8 @@ class Asked:
     trial: int
     x: np.ndarray
     z: np.ndarray | None
+    stage: int | None = None
+    """The staged Meta-GLIS's stage (1 stored, 2 latent, 3 local; None in older journals)."""
 
 
 @dataclass(frozen=True)
@@ -288,7 +290,8 @@ class Calibration:
         for e in self._store.entries():
             if e.get("event") == "ask":
                 asked.append(Asked(int(e["trial"]), np.asarray(e["x"], dtype=float),
-                                   None if e.get("z") is None else np.asarray(e["z"], dtype=float)))
+                                   None if e.get("z") is None else np.asarray(e["z"], dtype=float),
+                                   None if e.get("stage") is None else int(e["stage"])))
             elif e.get("event") == "tell":
                 told.append(Told(int(e["trial"]), _float(e["value"]), bool(e["ok"]), str(e.get("reason", "")),
                                  str(e["source"]), dict(e.get("info") or {}), e.get("trajectory")))
@@ -324,6 +327,7 @@ class Calibration:
                     pending = self._propose(asked, told)
                     self._store.append({"event": "ask", "trial": pending.trial, "x": pending.x.tolist(),
                                         "z": None if pending.z is None else pending.z.tolist(),
+                                        "stage": pending.stage,
                                         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
                 except BaseException:
                     self._opt = None  # its ask is not in the journal: rebuild it from the journal next time
@@ -335,7 +339,7 @@ class Calibration:
         opt = self._replayed(asked, told)
         x = self.family.x_space.clip(np.asarray(opt.ask(), dtype=float))
         self._opt_pending = True
-        return Asked(len(told), x, opt.pending_z)
+        return Asked(len(told), x, opt.pending_z, opt.pending_stage)
 
     def _replayed(self, asked: list[Asked], told: list[Told]) -> StagedMetaGLIS:
         """Meta-GLIS after every told trial: rebuilt from the journal, or brought up to date
@@ -567,7 +571,7 @@ def _best(told: Sequence[Told]) -> Told | None:
 
 
 def history_frame(names: Sequence[str], asked: Sequence[Asked], told: Sequence[Told]) -> pd.DataFrame:
-    """Told trials in the columns ``calib calibrate`` writes (eval, z.i, x.name, f, ok, reason, best_so_far)."""
+    """Told trials in the columns ``calib calibrate`` writes (eval, stage, z.i, x.name, f, ok, reason, best_so_far)."""
     rows = []
     best = math.inf
     for t in told:
@@ -575,6 +579,8 @@ def history_frame(names: Sequence[str], asked: Sequence[Asked], told: Sequence[T
         if t.ok:
             best = min(best, t.value)
         row: dict[str, Any] = {"eval": t.trial, "method": METHOD}
+        if a.stage is not None:
+            row["stage"] = a.stage
         if a.z is not None:
             row.update({f"z.{i}": float(v) for i, v in enumerate(a.z)})
         row.update({f"x.{n}": float(v) for n, v in zip(names, a.x)})

@@ -375,6 +375,11 @@ class StagedMetaGLIS(AskTellOptimizer):
         z = self._pending[-1][1] if self._pending else None
         return None if z is None else z.copy()
 
+    @property
+    def pending_stage(self) -> int | None:
+        """The stage of the last asked x that is not told yet (an external session records it)."""
+        return self._pending[-1][0] if self._pending else None
+
     def ask(self) -> np.ndarray:
         self._advance()
         stage = self._stage

@@ -186,6 +186,8 @@ def test_a_session_runs_the_staged_meta_glis_as_the_internal_run(rosen_run, tmp_
     asked += drive_session(again, s.budget - 5)
     np.testing.assert_array_equal(np.array(asked), h[[f"x.{n}" for n in FAMILY.x_space.names]].to_numpy())
     assert again.best()[1] == h["f"].min()
+    # The session's history says which stage proposed each point, as calibrate's does.
+    np.testing.assert_array_equal(pd.read_parquet(run / "history.parquet")["stage"], h["stage"])
 
 
 def test_a_session_takes_the_start_the_model_chose(rosen_run, tmp_path):
