@@ -186,7 +186,7 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 
-def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None = None) -> Path:
+def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None = None, progress: Any = None) -> Path:
     from calib.embed.fit import model_is_current
     from calib.pipeline import finish_model_start, train
 
@@ -194,17 +194,18 @@ def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None
     # are compared by their latent search alone, so their start selection (an hour on the
     # medium cart-pole) would be spent for nothing.
     start_plants = p.start_plants if kind == "autoencoder" else 0
+    tick = progress("start selection experiments", None) if progress and start_plants else None
     # A model fitted before the dataset's transfer pass is refitted (a validation of the old
     # model then refuses to resume).
     if model_is_current(out, dataset):
-        finish_model_start(out, dataset, plants=start_plants, workers=workers)
+        finish_model_start(out, dataset, plants=start_plants, workers=workers, progress=tick)
         return out
     settings: dict[str, Any] = {"latent_dim": p.latent_dim, "lam": p.lam, "seed": p.seed}
     if kind != "pca":
         settings["epochs"] = p.epochs
     # The model carries the Meta-GLIS settings the protocol validates: calibrate's defaults.
     train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p), start_plants=start_plants,
-          workers=workers)
+          workers=workers, start_progress=tick)
     return out
 
 
@@ -244,8 +245,13 @@ def run_protocol(
     scheduler: str | None = None,
     dask_workers: int | None = None,
     log: Callable[[str], None] = print,
+    progress: Callable[[str, int | None], Callable[..., None]] | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a whole benchmark protocol into ``out``; returns the results table.
+
+    ``progress(label, total)``, if given, is called once per long stage (the sweep, the transfer
+    pass, the start selection, each validation) and returns that stage's ``tick(done, total)``,
+    which counts experiments (as ``calib demo``'s).
 
     ``scheduler``/``dask_workers`` send the meta-dataset sweep and the validations (every plant
     of every stage) to a Dask cluster; the embeddings train in this process. A second benchmark
@@ -253,11 +259,14 @@ def run_protocol(
     """
     out = Path(out)
     with DirLock(out, "benchmark"):
-        return _run_protocol(protocol, out, workers, scheduler, dask_workers, log)
+        return _run_protocol(protocol, out, workers, scheduler, dask_workers, log, progress)
 
 
 def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | None, dask_workers: int | None,
-                  log: Callable[[str], None]) -> dict[str, Any]:
+                  log: Callable[[str], None], progress: Any) -> dict[str, Any]:
+    def tick(label: str, total: int | None = None) -> Any:
+        return progress(label, total) if progress else None
+
     from calib.dataset import SweepSettings, run_sweep
     from calib.validate import validate
 
@@ -266,17 +275,18 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
     run_sweep(dict(p.problem), out / "dataset", n=p.train_plants, seed=p.seed, workers=workers,
               scheduler=scheduler, dask_workers=dask_workers,
               settings=SweepSettings(optimizer=p.train_optimizer, budget=p.train_budget, keep=p.keep,
-                                     optimizer_options=dict(p.train_options)))
+                                     optimizer_options=dict(p.train_options)),
+              progress=tick("meta-dataset experiments", p.train_plants * p.train_budget))
     if p.transfer:
         from calib.dataset.transfer import transfer_optima
 
         others = "every other plant" if p.transfer_nearest is None else f"the {p.transfer_nearest} nearest plants"
         log(f"[1/4] transfer pass: each plant tries the best point of {others}")
         transfer_optima(out / "dataset", nearest=p.transfer_nearest, workers=workers, scheduler=scheduler,
-                        dask_workers=dask_workers)
+                        dask_workers=dask_workers, progress=tick("transfer experiments"))
     kinds = ["autoencoder"] + sorted({e.partition("=")[2] for e in p.latent_searches} - {"autoencoder"})
     log(f"[2/4] embeddings with n_z = {p.latent_dim}: {', '.join(kinds)}")
-    models = {k: _model(out / "dataset", out / f"model-{k}", k, p, workers) for k in kinds}
+    models = {k: _model(out / "dataset", out / f"model-{k}", k, p, workers, progress) for k in kinds}
     ae = models["autoencoder"]
     from calib.start import start_line
 
@@ -284,16 +294,19 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
     extra = [f"{how}={models[kind]}" for how, _, kind in (e.partition("=") for e in p.latent_searches)]
     log(f"[3/4] methods on {p.test_plants} held-out test plants, budget {p.budget}")
     base = comparison_settings(p, tuple(extra))
-    validate(ae, out / "test", base, workers=workers, scheduler=scheduler, dask_workers=dask_workers)
+    validate(ae, out / "test", base, workers=workers, scheduler=scheduler, dask_workers=dask_workers,
+             progress=tick("test-plant experiments"))
     table = results_table(out / "test", p.budgets)
     if p.bound_plants:
         log(f"[4/4] bound of Theorem 1 on m = {p.bound_plants} further plants")
-        validate(ae, out / "bound", bound_settings(p), workers=workers, scheduler=scheduler, dask_workers=dask_workers)
+        validate(ae, out / "bound", bound_settings(p), workers=workers, scheduler=scheduler, dask_workers=dask_workers,
+                 progress=tick("bound experiments"))
     if p.outside_plants:
         log(f"[4/4] generalisation: {p.outside_plants} plants up to 10 % outside the training box")
         outside = replace(base, plants=p.outside_plants, seed=p.seed + 3000, methods=("meta-glis",) + tuple(
             m for m in p.methods if m == "glis"), extra_models=(), outside=0.1)
-        validate(ae, out / "outside", outside, workers=workers, scheduler=scheduler, dask_workers=dask_workers)
+        validate(ae, out / "outside", outside, workers=workers, scheduler=scheduler, dask_workers=dask_workers,
+                 progress=tick("outside-plant experiments"))
         table["outside"] = results_table(out / "outside", p.budgets)
     write_json(out / "results.json", table)
     return table

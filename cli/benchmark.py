@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from calib_cli.common import user_errors
+from calib_cli.common import progress_bar, stage_progress, user_errors
 
 app = typer.Typer(help="Run a benchmark protocol end to end (dataset, embeddings, methods on held-out plants, bound).",
                   no_args_is_help=True)
@@ -16,8 +16,10 @@ app = typer.Typer(help="Run a benchmark protocol end to end (dataset, embeddings
 def _run(name: str, out: Path, workers: int, scheduler: str | None = None, dask_workers: int | None = None) -> None:
     from calib.benchmark import format_table, protocol, run_protocol
 
-    table = run_protocol(protocol(name), out, workers=workers or None, scheduler=scheduler,
-                         dask_workers=dask_workers, log=typer.echo)
+    with progress_bar() as bar:
+        table = run_protocol(protocol(name), out, workers=workers or None, scheduler=scheduler,
+                             dask_workers=dask_workers, log=bar.console.print if bar.console else typer.echo,
+                             progress=stage_progress(bar))
     typer.echo(f"reference {table['reference']}: mean best {table['reference_mean_best']:.6g}")
     typer.echo(format_table(table))
     typer.echo(f"results in {out}; render with: calib report {out} -o {out}/report.html")

@@ -56,6 +56,34 @@ def progress_bar(transient: bool = False):
     )
 
 
+def stage_progress(bar: Any) -> Callable[[str, int | None], Callable[..., None]]:
+    """``progress(label, total)`` for a pipeline of stages (demo, benchmark): each stage gets
+    its own line of ``bar`` and a ``tick(done, total)`` that takes numbers or a sweep's state."""
+    def progress(label: str, total: int | None) -> Callable[..., None]:
+        task = bar.add_task(label, total=total, status="")
+
+        def tick(done: Any, total: int | None = None) -> None:
+            # A sweep's state counts experiments (plants x budget); the others pass numbers.
+            if hasattr(done, "experiments"):
+                total, done_n = done.experiments_total, done.experiments
+            else:
+                done_n = done
+            bar.update(task, completed=done_n, total=total, status=_status(done))
+        return tick
+    return progress
+
+
+def _status(p: Any) -> str:
+    failed = getattr(p, "failed", None)
+    rate = getattr(p, "rate", None)
+    parts = []
+    if failed is not None:
+        parts.append(f"{failed} failed")
+    if rate:
+        parts.append(f"{rate:.1f} exp/s")
+    return ", ".join(parts)
+
+
 LINE_EVERY = 15.0
 """Seconds between the progress lines written when stderr is not a terminal."""
 

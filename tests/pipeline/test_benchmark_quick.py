@@ -15,7 +15,19 @@ TINY = replace(ROSENBROCK_QUICK, train_plants=24, train_budget=8000, keep=100, e
 
 @pytest.mark.slow
 def test_quick_rosenbrock_protocol(tmp_path):
-    table = run_protocol(TINY, tmp_path / "bench", workers=2, log=lambda s: None)
+    ticks: dict[str, list] = {}
+
+    def progress(label, total):
+        ticks[label] = []
+        return lambda done, total=None: ticks[label].append((getattr(done, "experiments", done), total))
+
+    table = run_protocol(TINY, tmp_path / "bench", workers=2, log=lambda s: None, progress=progress)
+    # Every long stage counts its experiments, up to its total (the sweep: 24 plants x 8000).
+    assert list(ticks) == ["meta-dataset experiments", "start selection experiments", "test-plant experiments"]
+    assert ticks["meta-dataset experiments"][-1][0] == 24 * 8000
+    assert ticks["start selection experiments"][-1] == (2 * 2 * 30, 2 * 2 * 30)
+    done, total = ticks["test-plant experiments"][-1]
+    assert done == total > 6 * 8000  # at least the 6 plants' reference runs
     m = table["methods"]
     assert set(m) == {"meta-glis", "glis", "stored", "nelder-mead[model-pca]", "floor[model-pca]"}
     # In 20 dimensions, 30 experiments of GLIS in x stay far from the optimum; the latent space

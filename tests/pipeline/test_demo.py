@@ -1,6 +1,7 @@
 """`calib demo --smoke`: the whole cart-pole pipeline on the shipped FMU, at tiny sizes."""
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -18,6 +19,11 @@ def test_demo_smoke_runs_the_whole_pipeline(tmp_path):
     lines = [l for l in result.output.splitlines() if l.strip()]
     assert lines[-2] == f"report: {out / 'report.html'}"
     assert any(l.startswith("Meta-GLIS   mean best J") and "lower is better" in l for l in lines)
+    # Off a terminal each stage ends with a plain progress line, its count complete.
+    counts = {m[1]: (m[2], m[3]) for m in (re.match(r"([a-z -]+ experiments): (\d+)/(\d+)", l) for l in lines) if m}
+    assert set(counts) == {"meta-dataset experiments", "transfer experiments", "start selection experiments",
+                           "validation experiments"}
+    assert all(done == total for done, total in counts.values()), counts
     # It ends with the guarantee of its own validation, at the loose level its 5 plants allow.
     bound = json.loads((out / "validation" / "bounds.json").read_text())["meta-glis vs glis"]["bound"]
     assert bound["m"] == 5 and (bound["alpha"], bound["delta"]) == (0.5, 0.2)
