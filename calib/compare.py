@@ -4,7 +4,8 @@ Every method of a validation or benchmark runs on the same plants with the same 
 seeds, so methods are compared plant by plant: d_i = best_method(i) - best_baseline(i) at one
 budget (lower is better, so d < 0 is a win). A method is called *better* (or *worse*) than the
 baseline only where the 95 % bootstrap interval of the mean difference excludes zero; otherwise
-the comparison is *undecided*, whatever the win count says.
+(and with fewer than two plants, which give no interval) the comparison is *undecided*, whatever
+the win count says.
 """
 
 from __future__ import annotations
@@ -59,11 +60,13 @@ def _seed_keyword() -> str:
 
 
 def mean_interval(d: np.ndarray, seed: int = 0, confidence: float = CONFIDENCE) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of ``d`` (a point interval when d is constant)."""
+    """Percentile bootstrap interval of the mean of ``d`` (a point interval when d is constant;
+    none, NaN, for fewer than two plants: one plant says nothing about the spread)."""
     d = np.asarray(d, dtype=float)
-    if d.size < 2 or np.ptp(d) == 0:
-        m = float(d.mean()) if d.size else float("nan")
-        return m, m
+    if d.size < 2:
+        return float("nan"), float("nan")
+    if np.ptp(d) == 0:
+        return float(d[0]), float(d[0])
     res = scipy.stats.bootstrap((d,), np.mean, confidence_level=confidence, n_resamples=RESAMPLES,
                                 method="percentile", vectorized=True, **{_seed_keyword(): np.random.default_rng(seed)})
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
@@ -130,7 +133,7 @@ def format_comparisons(rows: Sequence[PairedComparison], with_method: bool = Fal
     lines = [head + f"{'budget':>6}  {'against':<22} {'mean diff':>10} {'median diff':>11}  {'95 % interval':<24} "
              f"{'W/T/L':>9}  verdict"]
     for r in rows:
-        interval = f"[{r.low:.4g}, {r.high:.4g}]"
+        interval = f"[{r.low:.4g}, {r.high:.4g}]" if np.isfinite([r.low, r.high]).all() else f"n/a ({r.plants} plant)"
         wtl = f"{r.wins}/{r.ties}/{r.losses}"
         name = r.method.ljust(width) if with_method else ""
         lines.append(name + f"{r.budget:>6}  {r.baseline:<22} {r.mean_difference:>10.4g} {r.median_difference:>11.4g}  "

@@ -28,6 +28,13 @@ def test_interval_is_seeded_and_covers_the_mean():
     assert mean_interval(np.full(5, 2.0)) == (2.0, 2.0)
 
 
+def test_one_plant_gives_no_interval_and_no_verdict():
+    one = paired(np.array([0.5]), np.array([1.0]), names=("new", "old"), budget=10)
+    assert one.wins == 1 and one.mean_difference == -0.5
+    assert np.isnan(one.low) and np.isnan(one.high) and one.verdict == "undecided"
+    assert "n/a (1 plant)" in format_comparisons([one]) and format_comparisons([one]).endswith("undecided")
+
+
 def test_misaligned_plants_are_refused():
     with pytest.raises(ValueError, match="aligned"):
         paired(np.zeros(3), np.zeros(4), names=("a", "b"), budget=1)
