@@ -90,10 +90,11 @@ def train(dataset: Any, out: str | os.PathLike, *, kind: str = "autoencoder", se
 
         check_selection(dataset_dir, spec)
     emb, report = train_model(dataset_dir, out, kind=kind, settings=settings, callback=callback)
-    from calib.start import START_FILE, START_PARTS
+    from calib.start import START_FILE
 
-    (Path(out) / START_FILE).unlink(missing_ok=True)  # a choice of an earlier fit is not this one's
-    shutil.rmtree(Path(out) / START_PARTS, ignore_errors=True)
+    # A choice of an earlier fit is not this one's. Its finished selection plants stay: they are
+    # keyed by the fit, so a rerun after an interruption (the same seeded fit) resumes from them.
+    (Path(out) / START_FILE).unlink(missing_ok=True)
     save_model_settings(out, cal)
     if spec is not None:
         cal = replace(cal, stages=choose_model_start(out, dataset_dir, plants=start_plants, workers=workers,

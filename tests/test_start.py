@@ -173,6 +173,31 @@ def test_an_interrupted_selection_resumes_from_its_finished_plants(tmp_path):
     assert not (model / START_PARTS).exists()  # start.json holds the evidence now
 
 
+def test_train_run_again_after_an_interruption_resumes_its_selection(tmp_path):
+    from calib.dataset import SweepSettings, run_sweep
+    from calib.pipeline import train
+    from calib.start import START_PARTS
+
+    run_sweep({"name": "rosenbrock", "options": {"n": 3}}, tmp_path / "dataset", n=12, seed=0, workers=1,
+              settings=SweepSettings(optimizer="de", budget=300, keep=40))
+
+    def fit(progress):
+        return train(tmp_path / "dataset", tmp_path / "model", kind="pca", settings={"latent_dim": 2},
+                     calibration={"budget": 20}, start_plants=3, workers=1, start_progress=progress)
+
+    def interrupt(done, total):
+        if done:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        fit(interrupt)
+    assert len(list((tmp_path / "model" / START_PARTS).glob("plant-*.json"))) == 1
+    counted = []
+    fit(lambda d, t: counted.append((d, t)))  # the same seeded fit: its finished plant is kept
+    assert counted[0] == (40, 120) and counted[-1] == (120, 120)
+    assert (tmp_path / "model" / START_FILE).is_file() and not (tmp_path / "model" / START_PARTS).exists()
+
+
 def test_a_part_is_reused_only_by_the_fit_it_was_run_for(tmp_path):
     import shutil
 
