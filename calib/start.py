@@ -154,11 +154,23 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
 
 
 def fit_digest(model_dir: str | Path) -> str:
-    """Checksum of a model's fitted embedding (not its Meta-GLIS settings, start or manifest)."""
+    """Checksum of a model's fitted embedding: its files except its Meta-GLIS settings, start,
+    validations and manifest, and except the fit's duration, so that the same seeded fit run
+    again has the same digest."""
+    import hashlib
+
     from calib.calibrate import MODEL_SETTINGS, VALIDATIONS
     from calib.manifest import files_sha256
 
-    return files_sha256(model_dir, exclude=("manifest.json", VALIDATIONS, MODEL_SETTINGS, START_FILE))
+    folder = Path(model_dir)
+    h = hashlib.sha256(files_sha256(folder, exclude=("manifest.json", VALIDATIONS, MODEL_SETTINGS, START_FILE,
+                                                     "model.json")).encode())
+    if (folder / "model.json").is_file():
+        fitted = json.loads((folder / "model.json").read_text())
+        if isinstance(fitted.get("fit"), dict):
+            fitted["fit"].pop("seconds", None)
+        h.update(json.dumps(fitted, sort_keys=True).encode())
+    return h.hexdigest()
 
 
 def _part_key(task: Mapping[str, Any], fit: str) -> dict[str, Any]:

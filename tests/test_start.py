@@ -223,3 +223,18 @@ def test_a_part_is_reused_only_by_the_fit_it_was_run_for(tmp_path):
     part["task"]["fit"] = "0" * 64
     (other / START_PARTS / "plant-0.json").write_text(json.dumps(part))
     assert choose_model_start(other, plants=2, workers=1).best[CANDIDATES[0]][0] == ran[CANDIDATES[0]]
+
+
+def test_the_same_seeded_autoencoder_fit_has_the_same_digest(tmp_path):
+    """The fit's duration is in model.json; the digest that keys the selection parts leaves it out."""
+    from calib.dataset import SweepSettings, run_sweep
+    from calib.embed.fit import train_model
+    from calib.start import fit_digest
+
+    run_sweep({"name": "rosenbrock", "options": {"n": 3}}, tmp_path / "ds", n=12, seed=0, workers=1,
+              settings=SweepSettings(optimizer="de", budget=300, keep=40))
+    for name, seed in (("a", 1), ("b", 1), ("c", 2)):
+        train_model(tmp_path / "ds", tmp_path / name, kind="autoencoder", settings={"latent_dim": 2, "epochs": 50, "seed": seed})
+    seconds = [json.loads((tmp_path / n / "model.json").read_text())["fit"]["seconds"] for n in "ab"]
+    assert seconds[0] != seconds[1]
+    assert fit_digest(tmp_path / "a") == fit_digest(tmp_path / "b") != fit_digest(tmp_path / "c")
