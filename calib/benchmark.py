@@ -148,7 +148,7 @@ CARTPOLE_MEDIUM = Protocol(
     methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
     latent_searches=("meta-glis=linear", "meta-glis=pca"),
     # With 30 experiments, GLIS's default design of 2 n = 28 points would leave it two proposals.
-    bound_plants=0, delta_glis=0.5, rbf_epsilon=0.5, budgets=(10, 20, 30), outside_plants=6, glis_n_initial=10,
+    bound_plants=0, delta_glis=0.5, rbf_epsilon=0.5, budgets=(5, 10, 20, 30), outside_plants=6, glis_n_initial=10,
     train_options={"delta": 0.5, "eps": 0.5},
 )
 """The MPC case study at 24 training and 24 held-out plants: several hours on this 2-core machine.
