@@ -194,7 +194,7 @@ def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None
     # are compared by their latent search alone, so their start selection (an hour on the
     # medium cart-pole) would be spent for nothing.
     start_plants = p.start_plants if kind == "autoencoder" else 0
-    tick = progress("start selection experiments", None) if progress and start_plants else None
+    tick = _stage(progress, "start selection experiments") if start_plants else None
     # A model fitted before the dataset's transfer pass is refitted (a validation of the old
     # model then refuses to resume).
     if model_is_current(out, dataset):
@@ -207,6 +207,20 @@ def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None
     train(dataset, out, kind=kind, settings=settings, calibration=calibration_settings(p), start_plants=start_plants,
           workers=workers, start_progress=tick)
     return out
+
+
+def _stage(progress: Any, label: str, total: int | None = None) -> Callable[..., None] | None:
+    """The stage's tick of ``progress``, its line made at the first tick: a stage a resumed
+    run has nothing left to do in (a start already chosen) shows none."""
+    if progress is None:
+        return None
+    line: list[Callable[..., None]] = []
+
+    def tick(done: Any, total_now: int | None = None) -> None:
+        if not line:
+            line.append(progress(label, total if total_now is None else total_now))
+        line[0](done, total_now)
+    return tick
 
 
 def calibration_settings(p: Protocol) -> "MetaGLISSettings":
@@ -264,11 +278,11 @@ def run_protocol(
 
 def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | None, dask_workers: int | None,
                   log: Callable[[str], None], progress: Any) -> dict[str, Any]:
-    def tick(label: str, total: int | None = None) -> Any:
-        return progress(label, total) if progress else None
-
     from calib.dataset import SweepSettings, run_sweep
     from calib.validate import validate
+
+    def tick(label: str, total: int | None = None) -> Any:
+        return _stage(progress, label, total)
 
     write_manifest(out, "benchmark", settings=_jsonable(asdict(p)), seeds={"train": p.seed}, problem=dict(p.problem))
     log(f"[1/4] meta-dataset: {p.train_plants} plants x {p.train_budget} experiments ({p.train_optimizer}), keep {p.keep}")

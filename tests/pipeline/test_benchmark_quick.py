@@ -28,6 +28,11 @@ def test_quick_rosenbrock_protocol(tmp_path):
     assert ticks["start selection experiments"][-1] == (2 * 2 * 30, 2 * 2 * 30)
     done, total = ticks["test-plant experiments"][-1]
     assert done == total > 6 * 8000  # at least the 6 plants' reference runs
+    # Run again, it resumes: the chosen start shows no line, the finished stages show full counts.
+    ticks.clear()
+    assert run_protocol(TINY, tmp_path / "bench", workers=2, log=lambda s: None, progress=progress) == table
+    assert "start selection experiments" not in ticks
+    assert ticks["test-plant experiments"][-1] == (total, total)
     m = table["methods"]
     assert set(m) == {"meta-glis", "glis", "stored", "nelder-mead[model-pca]", "floor[model-pca]"}
     # In 20 dimensions, 30 experiments of GLIS in x stay far from the optimum; the latent space
