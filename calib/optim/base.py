@@ -185,6 +185,30 @@ class History:
             self._best, self._worst = min(self._best, raw), max(self._worst, raw)
         return raw, ok, reason
 
+    def add_values(self, X: np.ndarray, raw: np.ndarray, seconds: float = 0.0) -> np.ndarray:
+        """Record the rows of ``X`` with the raw values a vectorised formula gave (a population
+        of DE: 100,000 rows a run) at once; returns their penalised values. The same history and
+        values as :meth:`add` then :meth:`penalised` row by row, a hundred times faster."""
+        X = np.asarray(X, dtype=float).reshape(len(X), -1)
+        raw = np.asarray(raw, dtype=float).reshape(len(X))
+        if X.shape[1] != self.dim:
+            raise ConfigError(f"told points have {X.shape[1]} columns, expected {self.dim}")
+        finite = np.isfinite(raw)
+        self._x.extend(X.copy())
+        self._raw.extend(raw.tolist())
+        self._ok.extend(finite.tolist())
+        self._reasons.extend("" if f else f"objective returned {v}" for v, f in zip(raw.tolist(), finite))
+        self._seconds.extend([float(seconds)] * len(raw))
+        out = raw.copy()
+        # Each failure is penalised with the best and worst finite values recorded up to it.
+        best = np.minimum.accumulate(np.where(finite, raw, math.inf))
+        worst = np.maximum.accumulate(np.where(finite, raw, -math.inf))
+        for i in np.flatnonzero(~finite):
+            out[i] = penalty_value(min(self._best, best[i]), max(self._worst, worst[i]), self.failure_value)
+        if finite.any():
+            self._best, self._worst = min(self._best, float(best[-1])), max(self._worst, float(worst[-1]))
+        return out
+
     def penalised(self, raw: float) -> float:
         """``raw`` if finite, else the penalty the current history implies (O(1))."""
         return raw if math.isfinite(raw) else penalty_value(self._best, self._worst, self.failure_value)
@@ -522,15 +546,18 @@ def run(
     def evaluate(X: np.ndarray) -> list[Outcome]:
         nonlocal t_objective
         t0 = time.perf_counter()
-        if batch is not None and len(X) > 1:
-            raw = np.asarray(batch(X), dtype=float).reshape(len(X))
-            each = (time.perf_counter() - t0) / len(X)
-            out = [Outcome(float(v), True, "", {}, each) if math.isfinite(v)
-                   else Outcome(float(v), False, f"objective returned {v}", {}, each) for v in raw]
-        else:
-            out = [experiment(lambda x=x: objective(x.copy()), retries) for x in X]
+        out = [experiment(lambda x=x: objective(x.copy()), retries) for x in X]
         t_objective += time.perf_counter() - t0
         return out
+
+    def vectorised(X: np.ndarray) -> np.ndarray:
+        # A formula's population: no per-row Outcome, one bulk record (same history as row by row).
+        nonlocal t_objective
+        t0 = time.perf_counter()
+        raw = np.asarray(batch(X), dtype=float).reshape(len(X))
+        each = (time.perf_counter() - t0) / len(X)
+        t_objective += time.perf_counter() - t0
+        return history.add_values(X, raw, each)
 
     if isinstance(optimizer, AskTellOptimizer):
         while len(history) < budget:
@@ -545,10 +572,13 @@ def run(
             room = budget - len(history)
             if room <= 0:
                 raise BudgetExhausted
-            values = []
-            for x, outcome in zip(X[:room], evaluate(X[:room])):
-                raw, _, _ = history.add(x, outcome)
-                values.append(history.penalised(raw))
+            if batch is not None and len(X[:room]) > 1:
+                values = vectorised(X[:room])
+            else:
+                values = []
+                for x, outcome in zip(X[:room], evaluate(X[:room])):
+                    raw, _, _ = history.add(x, outcome)
+                    values.append(history.penalised(raw))
             if progress:
                 progress(len(history))
             if len(X) > room:  # the last population only partly fits: record that part, then stop

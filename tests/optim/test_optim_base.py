@@ -107,3 +107,30 @@ def test_run_continues_an_optimiser_to_the_total_budget():
     assert len(r.X) == 5
     fresh = run(RandomSearch([0.0], [1.0], seed=0), lambda x: float(x[0]), 5)
     np.testing.assert_array_equal(r.X, fresh.X)
+
+
+@pytest.mark.parametrize("failure_value", [math.inf, 1e9])
+def test_a_bulk_record_is_the_row_by_row_record(failure_value):
+    """History.add_values (a vectorised formula's population) keeps what add + penalised keep,
+    failures included, whatever came before."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(40, 3))
+    raw = rng.normal(size=40) * 10
+    raw[[0, 7, 8, 30]] = [np.nan, np.inf, np.nan, -np.inf]
+    one, bulk = History(3, failure_value), History(3, failure_value)
+    for h in (one, bulk):
+        h.add(np.zeros(3), 2.5)
+    by_row = []
+    for x, v in zip(X, raw):
+        r, _, _ = one.add(x, float(v))
+        by_row.append(one.penalised(r))
+    np.testing.assert_array_equal(bulk.add_values(X, raw, seconds=0.0), by_row)
+    np.testing.assert_array_equal(bulk.X, one.X)
+    np.testing.assert_array_equal(bulk.raw, one.raw)
+    np.testing.assert_array_equal(bulk.ok, one.ok)
+    np.testing.assert_array_equal(bulk.F, one.F)
+    assert bulk.reasons == one.reasons and bulk.reasons[1] == "objective returned nan"
+    # Later values are penalised from the same best and worst.
+    assert bulk.penalised(math.nan) == one.penalised(math.nan)
+    with pytest.raises(ConfigError, match="columns"):
+        bulk.add_values(np.zeros((2, 4)), np.zeros(2))
