@@ -397,6 +397,41 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+FAMILY_SIZES: dict[str, dict[str, int]] = {
+    "small": {"train_plants": 12, "train_budget": 60, "keep": 60, "test_plants": 8, "budget": 20, "epochs": 800},
+    "medium": {"train_plants": 24, "train_budget": 200, "keep": 100, "test_plants": 24, "budget": 30, "epochs": 3000},
+}
+"""Sizes of :func:`family_protocol` (a simulated family's experiment costs what the user's plant costs)."""
+
+
+def family_protocol(problem: Mapping[str, Any], size: str = "small", **changes: Any) -> Protocol:
+    """The benchmark for any family (a TOML file, a factory, a foreign FMU, a built-in one):
+    the cart-pole protocol's design (GLIS sweep with the transfer pass, the autoencoder choosing
+    its start, Meta-GLIS against the paper's Meta-GLIS, the stored optima and GLIS in x on
+    held-out plants) at ``size``, with ``changes`` (Protocol fields, e.g. test_plants=4).
+    The family is built here, so a bad spec is one error before any experiment."""
+    from calib.problems import cached_family
+
+    if size not in FAMILY_SIZES:
+        raise ConfigError(f"size must be one of {sorted(FAMILY_SIZES)}, got {size!r}")
+    family = cached_family(dict(problem))
+    if family.x_space.dim < 2:
+        raise ConfigError(f"problem {family.name!r} has {family.x_space.dim} hyperparameter; a latent space "
+                          "needs at least 2")
+    sized = {**FAMILY_SIZES[size], **{k: v for k, v in changes.items() if v is not None}}
+    unknown = sorted(set(sized) - set(Protocol.__dataclass_fields__))
+    if unknown:
+        raise ConfigError(f"unknown protocol settings {unknown}")
+    budget = int(sized["budget"])
+    sized.setdefault("glis_budget", budget)
+    sized.setdefault("reference_budget", budget)
+    base = replace(CARTPOLE_MEDIUM, problem=dict(problem), methods=("meta-glis-lhs", "stored"), latent_searches=(),
+                   outside_plants=0, latent_dim=min(3, family.x_space.dim - 1),
+                   budgets=tuple(b for b in (5, 10, 20, 30, 50, 100) if b < budget) + (budget,),
+                   glis_n_initial=min(10, budget), n_initial=min(6, budget), train_options={"delta": 0.5, "eps": 0.5})
+    return replace(base, **sized)
+
+
 def protocol(name: str) -> Protocol:
     if name not in PROTOCOLS:
         raise ConfigError(f"unknown benchmark protocol {name!r}; choose from {sorted(PROTOCOLS)}")

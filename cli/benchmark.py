@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
@@ -13,11 +13,12 @@ app = typer.Typer(help="Run a benchmark protocol end to end (dataset, embeddings
                   no_args_is_help=True)
 
 
-def _run(name: str, out: Path, workers: int, scheduler: str | None = None, dask_workers: int | None = None) -> None:
+def _run(name: str | Any, out: Path, workers: int, scheduler: str | None = None, dask_workers: int | None = None) -> None:
     from calib.benchmark import format_table, protocol, run_protocol
 
     with progress_bar() as bar:
-        table = run_protocol(protocol(name), out, workers=workers or None, scheduler=scheduler,
+        table = run_protocol(protocol(name) if isinstance(name, str) else name, out, workers=workers or None,
+                             scheduler=scheduler,
                              dask_workers=dask_workers, log=bar.console.print if bar.console else typer.echo,
                              progress=stage_progress(bar))
     typer.echo(f"reference {table['reference']}: mean best {table['reference_mean_best']:.6g}")
@@ -61,3 +62,30 @@ def cartpole(
     if size not in names:
         raise typer.BadParameter(f"size must be one of {sorted(names)}, got {size!r}")
     _run(names[size], out, workers, scheduler, dask_workers)
+
+
+@app.command()
+@user_errors
+def family(
+    problem: Annotated[str, typer.Option(help="Problem family: a TOML file, package.module:factory, or a built-in name.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Run directory (re-run the same command to resume).")],
+    problem_option: Annotated[Optional[list[str]], typer.Option("--problem-option", "-p", help="Family option key=value (repeatable).")] = None,
+    size: Annotated[str, typer.Option(help="small (12 training plants x 60 GLIS experiments, 8 test plants x 20) or medium (24 x 200, 24 x 30).")] = "small",
+    train_plants: Annotated[Optional[int], typer.Option(min=2, help="Training plants (overrides the size).")] = None,
+    train_budget: Annotated[Optional[int], typer.Option(min=2, help="GLIS experiments per training plant.")] = None,
+    test_plants: Annotated[Optional[int], typer.Option(min=1, help="Held-out test plants.")] = None,
+    budget: Annotated[Optional[int], typer.Option(min=2, help="Experiments per test plant and method.")] = None,
+    start_plants: Annotated[Optional[int], typer.Option(min=0, help="Selection plants on which the model chooses its start (default 8).")] = None,
+    workers: Annotated[int, typer.Option(help="Local worker processes (0: all cores).")] = 0,
+    scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address (tcp://host:8786) for the sweep and the validations.")] = None,
+    dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many workers.")] = None,
+) -> None:
+    """Any family, yours included: Meta-GLIS against the paper's Meta-GLIS, the stored optima and GLIS in x on held-out plants."""
+    from calib.benchmark import family_protocol
+    from calib.problems import parse_options
+
+    spec = {"name": problem, "options": parse_options(problem_option)}
+    keep = None if train_budget is None else train_budget
+    p = family_protocol(spec, size, train_plants=train_plants, train_budget=train_budget, keep=keep,
+                        test_plants=test_plants, budget=budget, start_plants=start_plants)
+    _run(p, out, workers, scheduler, dask_workers)
