@@ -13,7 +13,10 @@ So the model decides, once, before it is used: :func:`choose_start` runs both ca
 few fresh plants drawn from p(theta) with a seed no sweep or validation uses (a selection set,
 not the plants any result is reported on), at the model's budget, and keeps the one that is
 lower at more (plant, budget) checkpoints; a tie keeps ``stored+local``, which costs nothing
-when the stored optima are good. ``calib train`` runs it and stores the choice in the model's
+when the stored optima are good. The selection stops once its first plants settle the choice,
+when the lead is larger than all the checkpoints of the plants left (:func:`settled`): the
+choice is the one all the plants would give, for less (on the medium cart-pole the first 6 of
+8 plants settle it, on converged Rosenbrock the first 4). ``calib train`` runs it and stores the choice in the model's
 Meta-GLIS settings, with the evidence in ``start.json``. Measured with 8 selection plants
 (bench/staged_ablation.py): it chooses ``stored+local`` on converged Rosenbrock (lower at 48 of
 48 checkpoints) and on the curved family (32 of 48), ``latent`` on short-trained Rosenbrock (48
@@ -60,18 +63,22 @@ class StartChoice:
     """Per candidate: (plant, checkpoint) pairs where it was strictly lower than the other."""
     best: dict[str, list[list[float]]]
     """Per candidate: best value per plant (rows) and checkpoint (columns); inf where none succeeded."""
+    planned: int | None = None
+    """Selection plants asked for; more than ``plants`` when the first ones settled the choice."""
 
     def summary(self) -> str:
         other = next(c for c in CANDIDATES if c != self.stages)
         total = self.plants * len(self.checkpoints)
-        return (f"Meta-GLIS starts with {self.stages!r}: lower than {other!r} at {self.wins[self.stages]} and higher "
+        line = (f"Meta-GLIS starts with {self.stages!r}: lower than {other!r} at {self.wins[self.stages]} and higher "
                 f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {self.plants} selection plants")
+        skipped = (self.planned or self.plants) - self.plants
+        return line + (f" (the other {skipped} could not change the choice)" if skipped > 0 else "")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "StartChoice":
         best = {k: [[np.inf if v is None else v for v in row] for row in rows] for k, rows in d["best"].items()}
         return cls(stages=d["stages"], plants=int(d["plants"]), budget=int(d["budget"]),
-                   checkpoints=tuple(d["checkpoints"]), wins=dict(d["wins"]), best=best)
+                   checkpoints=tuple(d["checkpoints"]), wins=dict(d["wins"]), best=best, planned=d.get("planned"))
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -92,6 +99,14 @@ def decide(best: Mapping[str, np.ndarray]) -> tuple[str, dict[str, int]]:
     a, b = (np.asarray(best[c], dtype=float) for c in CANDIDATES)
     wins = {CANDIDATES[0]: int((a < b).sum()), CANDIDATES[1]: int((b < a).sum())}
     return (CANDIDATES[1] if wins[CANDIDATES[1]] > wins[CANDIDATES[0]] else CANDIDATES[0]), wins
+
+
+def settled(best: Mapping[str, np.ndarray], remaining: int) -> bool:
+    """Whether :func:`decide` chooses the same whatever the ``remaining`` (plant, checkpoint)
+    pairs give: the leader is ahead by more than all of them (a tie keeps the first candidate)."""
+    _, wins = decide(best)
+    first, second = (wins[c] for c in CANDIDATES)
+    return second > first + remaining or first >= second + remaining
 
 
 def check_selection(dataset_dir: str | Path, spec: Mapping[str, Any]) -> None:
@@ -135,22 +150,45 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
     total, done = plants * per_plant, len(rows) * per_plant
     if progress:
         progress(done, total)
+    finished = set(rows)
+
+    def prefix() -> int:
+        """Plants 0..k-1 all finished: the evidence, the same whichever worker was faster."""
+        k = 0
+        while k < plants and k in finished:
+            k += 1
+        return k
+
+    def decided() -> bool:
+        k = prefix()
+        kept = [i for i in range(k) if i in rows]
+        return bool(kept) and settled({c: np.array([rows[i][c] for i in kept]) for c in CANDIDATES},
+                                      (plants - k) * len(points))
+
     todo = [t for t in tasks if t["plant"] not in rows]
-    for task, out in run_tasks(todo, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
-        done += per_plant
-        if not isinstance(out, Crash):
-            rows[int(task["plant"])] = out
-            write_json(parts / f"plant-{int(task['plant'])}.json", {"task": _part_key(task, fit), "best": out})
-        if progress:
-            progress(done, total)
-    if not rows:
+    if todo and not decided():
+        for task, out in run_tasks(todo, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
+            done += per_plant
+            finished.add(int(task["plant"]))
+            if not isinstance(out, Crash):
+                rows[int(task["plant"])] = out
+                write_json(parts / f"plant-{int(task['plant'])}.json", {"task": _part_key(task, fit), "best": out})
+            if decided():
+                total = done  # the plants left could not change the choice: leaving stops their workers
+                break
+            if progress:
+                progress(done, total)
+    if progress:
+        progress(done, total)
+    used = prefix() if decided() else plants
+    order = [i for i in sorted(rows) if i < used]
+    if not order:
         raise ConfigError("every selection plant of the start crashed its worker; train with --start-plants 0 "
                           "to keep the latent search without a selection")
-    order = sorted(rows)
     best = {c: np.array([rows[i][c] for i in order], dtype=float) for c in CANDIDATES}
     stages, wins = decide(best)
     return StartChoice(stages=stages, plants=len(order), budget=int(settings.budget), checkpoints=points, wins=wins,
-                       best={c: best[c].tolist() for c in CANDIDATES})
+                       best={c: best[c].tolist() for c in CANDIDATES}, planned=plants)
 
 
 def fit_digest(model_dir: str | Path) -> str:

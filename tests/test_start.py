@@ -45,11 +45,44 @@ def test_the_model_starts_where_its_selection_plants_were_better(models, which, 
     model = models[which]
     assert model_settings(model).stages == expected
     choice = StartChoice.from_dict(json.loads((model / START_FILE).read_text()))
-    assert choice.stages == expected and choice.plants == 6 and choice.checkpoints == (5, 10, 20)
+    assert choice.stages == expected and choice.planned == 6 and choice.checkpoints == (5, 10, 20)
+    # The first plants settled it: the rest could not have changed the choice (checked below).
+    assert choice.plants < 6 and "could not change the choice" in choice.summary()
     # The stored evidence is what decides: recounting it gives the choice and the win counts.
     assert decide({c: np.array(choice.best[c]) for c in CANDIDATES}) == (expected, choice.wins)
     assert choice.wins[expected] > choice.wins[next(c for c in CANDIDATES if c != expected)]
     assert start_line(model).startswith(f"Meta-GLIS starts with {expected!r}: lower than")
+
+
+def test_settled_means_the_plants_left_cannot_change_the_choice():
+    from calib.start import settled
+
+    def best(first_wins, second_wins):
+        a = np.r_[np.zeros(first_wins), np.ones(second_wins)]
+        return {CANDIDATES[0]: a, CANDIDATES[1]: 1 - a}
+
+    assert settled(best(9, 0), 9)  # even 9 more for the other is a tie, which keeps the first
+    assert not settled(best(0, 9), 9) and settled(best(0, 10), 9)
+    assert not settled(best(3, 2), 2) and settled(best(3, 2), 1) and settled(best(2, 2), 0)
+
+
+@pytest.mark.parametrize("which", ["converged", "short"])
+def test_stopping_early_chooses_what_all_selection_plants_choose(models, which):
+    from calib.problems import cached_family
+    from calib.start import SELECTION_SEED
+
+    model = models[which]
+    choice = StartChoice.from_dict(json.loads((model / START_FILE).read_text()))
+    manifest = json.loads((model / "manifest.json").read_text())
+    spec = {"name": "rosenbrock", "options": {"n": 3}}
+    thetas = cached_family(spec).sample_theta(6, SELECTION_SEED)
+    settings = {**json.loads((model / "metaglis.json").read_text()), "stages": "auto"}
+    rest = [run_selection_plant({"plant": i, "theta": thetas[i].tolist(), "seed": SELECTION_SEED, "spec": spec,
+                                 "settings": settings, "model_dir": str(model),
+                                 "dataset_dir": manifest["inputs"]["dataset_dir"], "checkpoints": [5, 10, 20]})
+            for i in range(choice.plants, 6)]
+    full = {c: np.array(choice.best[c] + [r[c] for r in rest]) for c in CANDIDATES}
+    assert decide(full)[0] == choice.stages
 
 
 def test_the_evidence_is_the_candidates_real_values(models):
@@ -100,8 +133,8 @@ def test_a_model_without_a_choice_runs_the_latent_search_and_can_choose_later(tm
     counted = []
     choice = choose_model_start(model, plants=3, workers=1, progress=lambda d, t: counted.append((d, t)))
     assert model_settings(model).stages == choice.stages == "stored+local"
-    # Progress counts experiments: 3 plants x 2 starts x 20, from 0 to all of them.
-    assert counted[0] == (0, 120) and counted[-1] == (120, 120)
+    # Progress counts experiments: 3 plants x 2 starts x 20 planned, ending at those it needed.
+    assert counted[0] == (0, 120) and counted[-1] == (40 * choice.plants, 40 * choice.plants)
 
 
 def test_validation_runs_the_models_own_stage_settings(models, tmp_path):
@@ -168,7 +201,7 @@ def test_an_interrupted_selection_resumes_from_its_finished_plants(tmp_path):
     # experiments, and the choice matches the uninterrupted one.
     counted = []
     again = choose_model_start(model, plants=3, workers=1, progress=lambda d, t: counted.append((d, t)))
-    assert counted[0] == (40, 120) and counted[-1] == (120, 120)
+    assert counted[0] == (40, 120) and counted[-1] == (40 * again.plants, 40 * again.plants)
     assert again.to_dict() == expected.to_dict()
     assert not (model / START_PARTS).exists()  # start.json holds the evidence now
 
@@ -194,7 +227,7 @@ def test_train_run_again_after_an_interruption_resumes_its_selection(tmp_path):
     assert len(list((tmp_path / "model" / START_PARTS).glob("plant-*.json"))) == 1
     counted = []
     fit(lambda d, t: counted.append((d, t)))  # the same seeded fit: its finished plant is kept
-    assert counted[0] == (40, 120) and counted[-1] == (120, 120)
+    assert counted[0] == (40, 120) and counted[-1][0] == counted[-1][1] >= 40
     assert (tmp_path / "model" / START_FILE).is_file() and not (tmp_path / "model" / START_PARTS).exists()
 
 
