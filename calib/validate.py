@@ -466,6 +466,9 @@ def validate(
     A plant whose worker process dies on every attempt is reported after the others are saved
     (DataError); rerunning the same command retries it.
     """
+    if settings.require_bound and "meta-glis" not in settings.methods:
+        raise ConfigError(f"the bound is about meta-glis, which the methods {list(settings.methods)} leave out; add it, "
+                          "or --no-bound (require_bound=False) to compare those methods without a bound")
     if settings.require_bound and order_statistic_index(settings.plants, settings.alpha, settings.delta) > settings.plants:
         need = minimum_validation_size(settings.alpha, settings.delta)
         raise BoundError(

@@ -26,7 +26,7 @@ def validate(
     glis_budget: Annotated[Optional[int], typer.Option(help="Experiments per plant for GLIS in the full space x (default: --budget).")] = None,
     reference: Annotated[str, typer.Option(help="Reference optimiser in x (de, cmaes, glis).")] = REFERENCE,
     reference_budget: Annotated[int, typer.Option(help="Experiments per plant for the reference optimiser.")] = REFERENCE_BUDGET,
-    method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides the reference (repeatable): meta-glis (staged: stored optima, latent, local), meta-glis:STAGES (e.g. meta-glis:latent, calib's Meta-GLIS before the stages), meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
+    method: Annotated[Optional[list[str]], typer.Option("--method", help="Methods besides Meta-GLIS (always run: the bound is about it) and the reference (repeatable; default glis): meta-glis (staged: stored optima, latent, local), meta-glis:STAGES (e.g. meta-glis:latent, calib's Meta-GLIS before the stages), meta-glis-lhs (the paper's), glis, glis-warm, stored, nearest, cmaes.")] = None,
     extra_model: Annotated[Optional[list[str]], typer.Option("--extra-model", help="Another model directory searched in its latent space, [how=]DIR (how: meta-glis, floor, nelder-mead, de, cmaes, random; repeatable). Named by its directory.")] = None,
     dataset: Annotated[Optional[Path], typer.Option(help="Training dataset (for stored-optima baselines); defaults to the model's.")] = None,
     n_initial: Annotated[Optional[int], typer.Option(help="Initial latent points of Meta-GLIS (default: the model's).")] = None,
@@ -48,7 +48,7 @@ def validate(
 
     settings = ValidationSettings(
         plants=plants, seed=seed, alpha=alpha, delta=delta, budget=budget, glis_budget=glis_budget,
-        reference=reference, reference_budget=reference_budget, methods=tuple(method or METHODS),
+        reference=reference, reference_budget=reference_budget, methods=_methods(method),
         n_initial=n_initial, initial=initial, transform=transform, delta_glis=glis_delta, rbf_epsilon=rbf_epsilon,
         stages=stages, extra_models=tuple(extra_model or ()), require_bound=not no_bound,
     )
@@ -72,6 +72,13 @@ def validate(
                    "better/worse only where the 95 % interval excludes 0):")
         typer.echo(format_comparisons(comparisons))
     covers = read_manifest(out, "validation")["covers"]
-    typer.echo("the bound covers Meta-GLIS with " + ", ".join(f"{k}={v}" for k, v in covers.items())
+    typer.echo(("the bound covers" if any(e["bound"] for e in bounds.values()) else "no bound; it would cover")
+               + " Meta-GLIS with " + ", ".join(f"{k}={v}" for k, v in covers.items())
                + " (calib calibrate uses the model's settings by default)")
     typer.echo(f"results in {out}")
+
+
+def _methods(given: list[str] | None) -> tuple[str, ...]:
+    """Meta-GLIS first (the subject of the bound), then the given baselines (default: glis)."""
+    rest = [m for m in dict.fromkeys(given or METHODS) if m != "meta-glis"]
+    return ("meta-glis", *rest)

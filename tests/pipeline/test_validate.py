@@ -79,6 +79,21 @@ def test_too_few_plants_for_the_bound_fails_before_work(rosen_run, tmp_path):
     assert not (tmp_path / "v").exists()
 
 
+def test_a_bound_without_meta_glis_among_the_methods_fails_before_work(rosen_run, tmp_path):
+    settings = ValidationSettings(**{**SMALL, "plants": 200, "methods": ("stored",), "require_bound": True})
+    with pytest.raises(ConfigError, match=r"the bound is about meta-glis, which the methods \['stored'\] leave out"):
+        validate(rosen_run["pca"], tmp_path / "v", settings, workers=1)
+    assert not (tmp_path / "v").exists()
+
+
+def test_the_cli_always_validates_meta_glis_beside_the_given_baselines():
+    from calib_cli.validate import _methods
+
+    assert _methods(None) == ("meta-glis", "glis")
+    assert _methods(["stored"]) == ("meta-glis", "stored")
+    assert _methods(["glis", "meta-glis", "glis", "meta-glis:latent"]) == ("meta-glis", "glis", "meta-glis:latent")
+
+
 def test_bound_with_enough_plants_matches_pure_function(rosen_run, tmp_path):
     s = ValidationSettings(plants=12, seed=7, alpha=0.5, delta=0.5, budget=6, glis_budget=6, reference="de",
                            reference_budget=200, methods=("meta-glis",), n_initial=3)
