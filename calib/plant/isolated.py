@@ -71,6 +71,10 @@ def signal_name(number: int) -> str:
         return f"signal {number}"
 
 
+TMP_PREFIX = "calib-isolated-"
+"""Prefix of the folder each child gets as its TMPDIR (its FMU extraction goes there)."""
+
+
 class IsolatedWorker:
     """One child process holding ``factory(*args)``; :meth:`call` runs one of its methods.
 
@@ -94,7 +98,7 @@ class IsolatedWorker:
 
     def _start(self) -> None:
         # The child's FMU extraction goes into a folder of ours, removed even when the child is killed.
-        self._tmp = tempfile.mkdtemp(prefix="calib-isolated-")
+        self._tmp = tempfile.mkdtemp(prefix=TMP_PREFIX)
         env = dict(os.environ, TMPDIR=self._tmp)
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "calib.plant.isolated"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -243,5 +247,18 @@ def _serve() -> None:
             _send(reply_fd, ("error", f"the result of {method} could not be sent back: {exc}"))
 
 
+def _main() -> None:
+    try:
+        _serve()
+    except BrokenPipeError:
+        pass  # the parent left during a call: nobody reads the reply
+    finally:
+        # The parent removes our folder when it stops us; a parent that was killed (a pool's
+        # worker terminated when a run stops early, or kill -9) cannot, so we do, on leaving.
+        tmp = os.environ.get("TMPDIR", "")
+        if os.path.basename(tmp.rstrip("/")).startswith(TMP_PREFIX):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 if __name__ == "__main__":
-    _serve()
+    _main()

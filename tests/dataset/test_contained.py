@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,3 +141,29 @@ def test_a_parallel_sweep_leaves_no_temporary_folders(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     assert len(load_dataset(tmp_path / "run").groupby("instance")) == 3
     assert sorted(p.name for p in tmp.iterdir() if p.name.startswith("calib-")) == []
+
+
+def test_a_child_whose_parent_was_killed_removes_its_own_folder(tmp_path):
+    import signal
+    import time
+
+    script = (
+        "import sys, time\n"
+        "from calib.plant.isolated import IsolatedWorker\n"
+        "w = IsolatedWorker('builtins:dict')\n"
+        "w.ensure_started()\n"
+        "print(w._tmp, flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                              env=dict(os.environ, TMPDIR=str(tmp_path)))
+    try:
+        folder = Path(parent.stdout.readline().strip())
+        assert folder.is_dir() and folder.parent == tmp_path
+    finally:
+        parent.send_signal(signal.SIGKILL)  # no finalizer of the parent runs
+        parent.wait()
+    deadline = time.monotonic() + 20
+    while folder.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not folder.exists()
