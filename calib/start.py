@@ -159,28 +159,32 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
             k += 1
         return k
 
-    def decided() -> bool:
-        k = prefix()
-        kept = [i for i in range(k) if i in rows]
-        return bool(kept) and settled({c: np.array([rows[i][c] for i in kept]) for c in CANDIDATES},
-                                      (plants - k) * len(points))
+    def decided() -> int | None:
+        """The fewest first plants that settle the choice (None: not yet), whatever order the
+        workers finished them in: the evidence is the same on every run."""
+        for k in range(1, prefix() + 1):
+            kept = [i for i in range(k) if i in rows]
+            if kept and settled({c: np.array([rows[i][c] for i in kept]) for c in CANDIDATES},
+                                (plants - k) * len(points)):
+                return k
+        return None
 
     todo = [t for t in tasks if t["plant"] not in rows]
-    if todo and not decided():
+    if todo and decided() is None:
         for task, out in run_tasks(todo, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
             done += per_plant
             finished.add(int(task["plant"]))
             if not isinstance(out, Crash):
                 rows[int(task["plant"])] = out
                 write_json(parts / f"plant-{int(task['plant'])}.json", {"task": _part_key(task, fit), "best": out})
-            if decided():
+            if decided() is not None:
                 total = done  # the plants left could not change the choice: leaving stops their workers
                 break
             if progress:
                 progress(done, total)
     if progress:
         progress(done, total)
-    used = prefix() if decided() else plants
+    used = decided() or plants
     order = [i for i in sorted(rows) if i < used]
     if not order:
         raise ConfigError("every selection plant of the start crashed its worker; train with --start-plants 0 "

@@ -271,3 +271,35 @@ def test_the_same_seeded_autoencoder_fit_has_the_same_digest(tmp_path):
     seconds = [json.loads((tmp_path / n / "model.json").read_text())["fit"]["seconds"] for n in "ab"]
     assert seconds[0] != seconds[1]
     assert fit_digest(tmp_path / "a") == fit_digest(tmp_path / "b") != fit_digest(tmp_path / "c")
+
+
+def test_the_evidence_does_not_depend_on_the_order_plants_finished_in(tmp_path):
+    """Plants that finished beyond the settling point (a faster worker) are not evidence: the
+    same first plants are, however many finished."""
+    import shutil
+
+    from calib.manifest import write_json
+    from calib.pipeline import choose_model_start
+    from calib.start import START_PARTS, SELECTION_SEED, _part_key, fit_digest
+
+    model = _model(tmp_path, "order", 1500, start_plants=0)
+    other = tmp_path / "other"
+    shutil.copytree(model, other)
+    first = choose_model_start(model, plants=6, workers=1)
+    assert first.plants < 6
+    # As if every plant had finished before the driver looked: all six in the parts.
+    manifest = json.loads((other / "manifest.json").read_text())
+    spec = {"name": "rosenbrock", "options": {"n": 3}}
+    from calib.problems import cached_family
+
+    thetas = cached_family(spec).sample_theta(6, SELECTION_SEED)
+    settings = {**json.loads((other / "metaglis.json").read_text()), "stages": "auto"}
+    for i in range(6):
+        task = {"plant": i, "theta": thetas[i].tolist(), "seed": SELECTION_SEED, "spec": spec, "settings": settings,
+                "model_dir": str(other), "dataset_dir": manifest["inputs"]["dataset_dir"], "checkpoints": [5, 10, 20]}
+        write_json(other / START_PARTS / f"plant-{i}.json",
+                   {"task": _part_key(task, fit_digest(other)), "best": run_selection_plant(task)})
+    counted = []
+    again = choose_model_start(other, plants=6, workers=1, progress=lambda d, t: counted.append((d, t)))
+    assert counted == [(240, 240), (240, 240)]  # every plant came from its part; none ran
+    assert again.to_dict() == first.to_dict()

@@ -53,11 +53,16 @@ def test_validate_and_report_run_on_a_toml_family(dcmotor):
     # calib train chose the start on this TOML family's own plants, and the validation ran it.
     import json
 
-    from calib.start import CANDIDATES
+    from calib.start import CANDIDATES, decide, settled
 
     choice = json.loads((dcmotor / "model" / "start.json").read_text())
-    assert choice["stages"] in CANDIDATES and choice["plants"] == 3 and choice["checkpoints"] == [4]
-    assert len(choice["best"]["latent"]) == 3 and all(np.isfinite(r[0]) for r in choice["best"]["latent"])
+    assert choice["stages"] in CANDIDATES and choice["planned"] == 3 and choice["checkpoints"] == [4]
+    # The evidence is the first plants, as many as settled the choice (all 3 if none did).
+    used = choice["plants"]
+    assert 1 <= used <= 3 and len(choice["best"]["latent"]) == used
+    assert all(np.isfinite(r[0]) for r in choice["best"]["latent"])
+    evidence = {c: np.array(choice["best"][c], dtype=float) for c in CANDIDATES}
+    assert decide(evidence)[0] == choice["stages"] and (used == 3 or settled(evidence, (3 - used) * len(choice["checkpoints"])))
     covers = json.loads((val / "manifest.json").read_text())["covers"]
     assert covers["stages"] == choice["stages"]
     stages = set(history[history["method"] == "meta-glis"]["stage"])
