@@ -281,23 +281,20 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
     from calib.dataset import SweepSettings, run_sweep
     from calib.validate import validate
 
-    def tick(label: str, total: int | None = None) -> Any:
-        return _stage(progress, label, total)
-
     write_manifest(out, "benchmark", settings=_jsonable(asdict(p)), seeds={"train": p.seed}, problem=dict(p.problem))
     log(f"[1/4] meta-dataset: {p.train_plants} plants x {p.train_budget} experiments ({p.train_optimizer}), keep {p.keep}")
     run_sweep(dict(p.problem), out / "dataset", n=p.train_plants, seed=p.seed, workers=workers,
               scheduler=scheduler, dask_workers=dask_workers,
               settings=SweepSettings(optimizer=p.train_optimizer, budget=p.train_budget, keep=p.keep,
                                      optimizer_options=dict(p.train_options)),
-              progress=tick("meta-dataset experiments", p.train_plants * p.train_budget))
+              progress=_stage(progress, "meta-dataset experiments", p.train_plants * p.train_budget))
     if p.transfer:
         from calib.dataset.transfer import transfer_optima
 
         others = "every other plant" if p.transfer_nearest is None else f"the {p.transfer_nearest} nearest plants"
         log(f"[1/4] transfer pass: each plant tries the best point of {others}")
         transfer_optima(out / "dataset", nearest=p.transfer_nearest, workers=workers, scheduler=scheduler,
-                        dask_workers=dask_workers, progress=tick("transfer experiments"))
+                        dask_workers=dask_workers, progress=_stage(progress, "transfer experiments"))
     kinds = ["autoencoder"] + sorted({e.partition("=")[2] for e in p.latent_searches} - {"autoencoder"})
     log(f"[2/4] embeddings with n_z = {p.latent_dim}: {', '.join(kinds)}")
     models = {k: _model(out / "dataset", out / f"model-{k}", k, p, workers, progress) for k in kinds}
@@ -309,18 +306,18 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
     log(f"[3/4] methods on {p.test_plants} held-out test plants, budget {p.budget}")
     base = comparison_settings(p, tuple(extra))
     validate(ae, out / "test", base, workers=workers, scheduler=scheduler, dask_workers=dask_workers,
-             progress=tick("test-plant experiments"))
+             progress=_stage(progress, "test-plant experiments"))
     table = results_table(out / "test", p.budgets)
     if p.bound_plants:
         log(f"[4/4] bound of Theorem 1 on m = {p.bound_plants} further plants")
         validate(ae, out / "bound", bound_settings(p), workers=workers, scheduler=scheduler, dask_workers=dask_workers,
-                 progress=tick("bound experiments"))
+                 progress=_stage(progress, "bound experiments"))
     if p.outside_plants:
         log(f"[4/4] generalisation: {p.outside_plants} plants up to 10 % outside the training box")
         outside = replace(base, plants=p.outside_plants, seed=p.seed + 3000, methods=("meta-glis",) + tuple(
             m for m in p.methods if m == "glis"), extra_models=(), outside=0.1)
         validate(ae, out / "outside", outside, workers=workers, scheduler=scheduler, dask_workers=dask_workers,
-                 progress=tick("outside-plant experiments"))
+                 progress=_stage(progress, "outside-plant experiments"))
         table["outside"] = results_table(out / "outside", p.budgets)
     write_json(out / "results.json", table)
     return table

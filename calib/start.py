@@ -64,21 +64,23 @@ class StartChoice:
     best: dict[str, list[list[float]]]
     """Per candidate: best value per plant (rows) and checkpoint (columns); inf where none succeeded."""
     planned: int | None = None
-    """Selection plants asked for; more than ``plants`` when the first ones settled the choice."""
+    """Selection plants asked for (more than ``plants`` after an early stop or a crashed plant)."""
+    stopped_early: bool = False
+    """The first ``plants`` settled the choice: the plants left could not change it."""
 
     def summary(self) -> str:
         other = next(c for c in CANDIDATES if c != self.stages)
         total = self.plants * len(self.checkpoints)
         line = (f"Meta-GLIS starts with {self.stages!r}: lower than {other!r} at {self.wins[self.stages]} and higher "
                 f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {self.plants} selection plants")
-        skipped = (self.planned or self.plants) - self.plants
-        return line + (f" (the other {skipped} could not change the choice)" if skipped > 0 else "")
+        return line + (f" of {self.planned} planned (the rest could not change the choice)" if self.stopped_early else "")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "StartChoice":
         best = {k: [[np.inf if v is None else v for v in row] for row in rows] for k, rows in d["best"].items()}
         return cls(stages=d["stages"], plants=int(d["plants"]), budget=int(d["budget"]),
-                   checkpoints=tuple(d["checkpoints"]), wins=dict(d["wins"]), best=best, planned=d.get("planned"))
+                   checkpoints=tuple(d["checkpoints"]), wins=dict(d["wins"]), best=best, planned=d.get("planned"),
+                   stopped_early=bool(d.get("stopped_early", False)))
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -152,21 +154,18 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
         progress(done, total)
     finished = set(rows)
 
-    def prefix() -> int:
-        """Plants 0..k-1 all finished: the evidence, the same whichever worker was faster."""
-        k = 0
-        while k < plants and k in finished:
-            k += 1
-        return k
-
     def decided() -> int | None:
         """The fewest first plants that settle the choice (None: not yet), whatever order the
         workers finished them in: the evidence is the same on every run."""
-        for k in range(1, prefix() + 1):
-            kept = [i for i in range(k) if i in rows]
+        kept: list[int] = []
+        for k in range(plants):
+            if k not in finished:
+                return None
+            if k in rows:  # a crashed plant is finished but no evidence
+                kept.append(k)
             if kept and settled({c: np.array([rows[i][c] for i in kept]) for c in CANDIDATES},
-                                (plants - k) * len(points)):
-                return k
+                                (plants - k - 1) * len(points)):
+                return k + 1
         return None
 
     todo = [t for t in tasks if t["plant"] not in rows]
@@ -184,15 +183,16 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
                 progress(done, total)
     if progress:
         progress(done, total)
-    used = decided() or plants
-    order = [i for i in sorted(rows) if i < used]
+    first = decided()
+    order = [i for i in sorted(rows) if i < (first or plants)]
     if not order:
         raise ConfigError("every selection plant of the start crashed its worker; train with --start-plants 0 "
                           "to keep the latent search without a selection")
     best = {c: np.array([rows[i][c] for i in order], dtype=float) for c in CANDIDATES}
     stages, wins = decide(best)
     return StartChoice(stages=stages, plants=len(order), budget=int(settings.budget), checkpoints=points, wins=wins,
-                       best={c: best[c].tolist() for c in CANDIDATES}, planned=plants)
+                       best={c: best[c].tolist() for c in CANDIDATES}, planned=plants,
+                       stopped_early=first is not None and first < plants)
 
 
 def fit_digest(model_dir: str | Path) -> str:

@@ -13,12 +13,12 @@ app = typer.Typer(help="Run a benchmark protocol end to end (dataset, embeddings
                   no_args_is_help=True)
 
 
-def _run(name: str | Any, out: Path, workers: int, scheduler: str | None = None, dask_workers: int | None = None) -> None:
-    from calib.benchmark import format_table, protocol, run_protocol
+def _run(p: Any, out: Path, workers: int, scheduler: str | None = None, dask_workers: int | None = None) -> None:
+    """Run protocol ``p`` (calib.benchmark.Protocol) into ``out`` and print its table."""
+    from calib.benchmark import format_table, run_protocol
 
     with progress_bar() as bar:
-        table = run_protocol(protocol(name) if isinstance(name, str) else name, out, workers=workers or None,
-                             scheduler=scheduler,
+        table = run_protocol(p, out, workers=workers or None, scheduler=scheduler,
                              dask_workers=dask_workers, log=bar.console.print if bar.console else typer.echo,
                              progress=stage_progress(bar))
     typer.echo(f"reference {table['reference']}: mean best {table['reference_mean_best']:.6g}")
@@ -34,7 +34,9 @@ def rosenbrock(
     workers: Annotated[int, typer.Option(help="Worker processes (0: all cores).")] = 0,
 ) -> None:
     """The paper's Rosenbrock protocol: N = 500 training plants, 100 test plants, m = 1000 for the bound."""
-    _run("rosenbrock-quick" if quick else "rosenbrock", out, workers)
+    from calib.benchmark import protocol
+
+    _run(protocol("rosenbrock-quick" if quick else "rosenbrock"), out, workers)
 
 
 @app.command()
@@ -45,7 +47,9 @@ def curved(
     workers: Annotated[int, typer.Option(help="Worker processes (0: all cores).")] = 0,
 ) -> None:
     """Optima on a curved 3-D manifold of [0, 1]^20: autoencoder latent against PCA latent."""
-    _run("curved-quick" if quick else "curved", out, workers)
+    from calib.benchmark import protocol
+
+    _run(protocol("curved-quick" if quick else "curved"), out, workers)
 
 
 @app.command()
@@ -61,7 +65,9 @@ def cartpole(
     names = {"quick": "cartpole-quick", "medium": "cartpole", "paper": "cartpole-paper"}
     if size not in names:
         raise typer.BadParameter(f"size must be one of {sorted(names)}, got {size!r}")
-    _run(names[size], out, workers, scheduler, dask_workers)
+    from calib.benchmark import protocol
+
+    _run(protocol(names[size]), out, workers, scheduler, dask_workers)
 
 
 @app.command()
@@ -85,7 +91,6 @@ def family(
     from calib.problems import parse_options
 
     spec = {"name": problem, "options": parse_options(problem_option)}
-    keep = None if train_budget is None else train_budget
-    p = family_protocol(spec, size, train_plants=train_plants, train_budget=train_budget, keep=keep,
+    p = family_protocol(spec, size, train_plants=train_plants, train_budget=train_budget, keep=train_budget,
                         test_plants=test_plants, budget=budget, start_plants=start_plants)
     _run(p, out, workers, scheduler, dask_workers)

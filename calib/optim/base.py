@@ -188,7 +188,7 @@ class History:
     def add_values(self, X: np.ndarray, raw: np.ndarray, seconds: float = 0.0) -> np.ndarray:
         """Record the rows of ``X`` with the raw values a vectorised formula gave (a population
         of DE: 100,000 rows a run) at once; returns their penalised values. The same history and
-        values as :meth:`add` then :meth:`penalised` row by row, a hundred times faster."""
+        values as :meth:`add` then :meth:`penalised` row by row, 19 times faster (bench/history_bulk.py)."""
         X = np.asarray(X, dtype=float).reshape(len(X), -1)
         raw = np.asarray(raw, dtype=float).reshape(len(X))
         if X.shape[1] != self.dim:
