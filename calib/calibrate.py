@@ -145,6 +145,18 @@ def model_settings(model_dir: str | Path) -> MetaGLISSettings:
     return settings_from_mapping(MetaGLISSettings, stored, owner="meta-glis")
 
 
+def changed_settings(base: MetaGLISSettings, changes: Mapping[str, Any]) -> MetaGLISSettings:
+    """``base`` (a model's settings) with ``changes``. A budget below the model's n_initial, given
+    without an n_initial, takes n_initial down to the budget, as a validation at that budget runs."""
+    from calib.settings import settings_from_mapping
+
+    merged = {**asdict(base), **dict(changes)}
+    budget = changes.get("budget")
+    if "n_initial" not in changes and isinstance(budget, int) and not isinstance(budget, bool) and budget >= 1:
+        merged["n_initial"] = min(base.n_initial, budget)
+    return settings_from_mapping(MetaGLISSettings, merged, owner="meta-glis")
+
+
 def covered(settings: MetaGLISSettings) -> dict[str, Any]:
     """The part of the settings a validation's bound is about (its seeds vary per plant). A
     stored_patience of None is how every validation before that setting ran, so it is left out

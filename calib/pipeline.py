@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import shutil
 import warnings
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -21,6 +21,7 @@ import numpy as np
 from calib.calibrate import (
     CalibrationResult,
     MetaGLISSettings,
+    changed_settings,
     guarantee_lines,
     model_settings,
     needs_stored,
@@ -177,8 +178,7 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
         raise DataError(f"{out} already holds a run (calibrations are never overwritten: their experiments "
                         "are real); use a new --out directory")
     base = model_settings(model_dir)
-    cal = settings if isinstance(settings, MetaGLISSettings) else \
-        settings_from_mapping(MetaGLISSettings, {**asdict(base), **dict(settings or {})}, owner="meta-glis")
+    cal = settings if isinstance(settings, MetaGLISSettings) else changed_settings(base, settings or {})
     spec = problem if problem is not None else manifest.spec
     if not spec:
         raise DataError(f"{model_dir} does not record its problem; pass a problem")

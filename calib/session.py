@@ -500,17 +500,16 @@ class Calibration:
 def session_settings(model_dir: str | Path, changes: Mapping[str, Any], *, theta_known: bool) -> MetaGLISSettings:
     """The model's Meta-GLIS settings (those its validations cover, and ``calib calibrate`` runs)
     with ``changes``; without theta, the parts that need it use all training plants instead."""
-    from calib.calibrate import model_settings
-    from calib.settings import settings_from_mapping
+    from calib.calibrate import changed_settings, model_settings
 
-    base = asdict(model_settings(model_dir))
+    base = model_settings(model_dir)
     changes = dict(changes)
     if not theta_known:
         changes.setdefault("stored_points", "data")
-        if base["initial"] == "nearest":
+        if base.initial == "nearest":
             changes.setdefault("initial", "data")
     # The model's stages (the start it chose, calib.start), as ``calib calibrate`` runs them.
-    settings = settings_from_mapping(MetaGLISSettings, {**base, **changes}, owner="meta-glis")
+    settings = changed_settings(base, changes)
     parse_stages(settings.stages)  # a bad --stages is one line here, before the session starts
     return settings
 

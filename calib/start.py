@@ -72,7 +72,7 @@ class StartChoice:
         other = next(c for c in CANDIDATES if c != self.stages)
         total = self.plants * len(self.checkpoints)
         line = (f"Meta-GLIS starts with {self.stages!r}: lower than {other!r} at {self.wins[self.stages]} and higher "
-                f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {self.plants} selection plants")
+                f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {self.plants} selection plant{'s' if self.plants != 1 else ''}")
         return line + (f" of {self.planned} planned (the rest could not change the choice)" if self.stopped_early else "")
 
     @classmethod

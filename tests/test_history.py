@@ -81,3 +81,29 @@ def test_vectorised_families_evaluate_whole_populations():
     r = drive(make_optimizer("de", fam.x_space.lower, fam.x_space.upper, seed=0), fam, theta, 600)
     assert len(r.F) == 600 and r.ok.all()
     np.testing.assert_allclose(r.F, fam.values(r.X, theta))
+
+
+def test_a_factory_object_without_a_spec_is_rebuilt_from_how_it_was_built(monkeypatch, tmp_path):
+    # The README's factory: theta_space, x_space, sample_theta, evaluate, and nothing else.
+    (tmp_path / "plain_factory.py").write_text(
+        "from calib.space import Space\n"
+        "class Plain:\n"
+        "    x_space = Space.box(['x'], [-1.0], [1.0])\n"
+        "    theta_space = Space.box(['t'], [0.0], [1.0])\n"
+        "    def __init__(self, scale=1.0):\n"
+        "        self.scale = scale\n"
+        "    def evaluate(self, x, theta, seed=0):\n"
+        "        return self.scale * float((x[0] - theta[0]) ** 2)\n"
+        "def make(scale=1.0):\n"
+        "    return Plain(scale)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from calib.problems import resolve_family
+
+    fam = resolve_family("plain_factory:make", {"scale": 3.0, "isolate": False})
+    assert fam.spec == {"name": "plain_factory:make", "options": {"scale": 3.0, "isolate": False}}
+    again = resolve_family(fam.spec)  # what a worker process does
+    assert again.evaluate(np.array([0.5]), np.array([0.0])) == pytest.approx(0.75)  # the user's float
+    # Built in the library without a spec, a worker could not rebuild it: said in one line when asked.
+    bare = DeclaredFamily(again.inner.obj)
+    with pytest.raises(ConfigError, match="has no spec: say how a worker rebuilds it"):
+        bare.spec

@@ -62,10 +62,11 @@ def _call_factory(factory: Callable[..., Any], options: Mapping[str, Any], label
     if isinstance(family, BaseFamily):
         return family
     # A user's object: the one place its capabilities are read, into the declared protocol.
-    for attr in ("x_space", "theta_space", "evaluate", "spec"):
+    for attr in ("x_space", "theta_space", "evaluate"):
         if not hasattr(family, attr):
             raise ConfigError(f"problem {label!r} returned {type(family).__name__}, which has no {attr!r}")
-    return DeclaredFamily(family)
+    # Without a spec of its own, workers rebuild it the way it was built here.
+    return DeclaredFamily(family, default_spec={"name": label, "options": dict(options)})
 
 
 def resolve_family(spec: str | Mapping[str, Any], options: Mapping[str, Any] | None = None) -> Family:

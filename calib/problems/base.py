@@ -150,11 +150,13 @@ class BaseFamily:
 
 class DeclaredFamily(BaseFamily):
     """A user factory's object (``package.module:factory``) seen through the declared protocol:
-    it needs only ``theta_space``, ``x_space``, ``spec`` and ``evaluate``; every capability it
-    does not declare takes the :class:`BaseFamily` default."""
+    it needs only ``theta_space``, ``x_space`` and ``evaluate``; every capability it does not
+    declare takes the :class:`BaseFamily` default. Its ``spec`` (how a worker process rebuilds it)
+    is its own if it has one, else ``default_spec``: the factory and options it was built from."""
 
-    def __init__(self, obj: Any):
+    def __init__(self, obj: Any, default_spec: Mapping[str, Any] | None = None):
         self.obj = obj
+        self._default_spec = dict(default_spec or {})
         self.name = str(getattr(obj, "name", type(obj).__name__))
         self.theta_space, self.x_space = obj.theta_space, obj.x_space
         for attr in ("failure_value", "vectorised", "output_names", "input_names", "default_x", "default_theta",
@@ -164,7 +166,13 @@ class DeclaredFamily(BaseFamily):
 
     @property
     def spec(self) -> dict[str, Any]:
-        return self.obj.spec
+        own = getattr(self.obj, "spec", None)
+        if own is None:
+            if not self._default_spec:
+                raise ConfigError(f"family {self.name!r} has no spec: say how a worker rebuilds it "
+                                  "({'name': 'package.module:factory', 'options': {...}})")
+            return dict(self._default_spec)
+        return own
 
     def sample_theta(self, n: int, seed: int | np.random.Generator) -> np.ndarray:
         sample = getattr(self.obj, "sample_theta", None)

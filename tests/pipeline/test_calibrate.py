@@ -104,3 +104,15 @@ def test_data_designs_need_the_dataset(setup):
         calibrate(fam, theta, emb, MetaGLISSettings(budget=5, n_initial=2), stored=empty)
     with pytest.raises(ConfigError, match="needs the training meta-dataset"):
         calibrate(fam, theta, emb, MetaGLISSettings(budget=5, n_initial=2))
+
+
+def test_a_budget_below_the_models_n_initial_takes_n_initial_down():
+    from calib.calibrate import changed_settings
+
+    base = MetaGLISSettings(budget=30, n_initial=10)
+    assert changed_settings(base, {"budget": 4}).n_initial == 4
+    assert changed_settings(base, {"budget": 20}).n_initial == 10
+    with pytest.raises(ConfigError, match=r"n_initial must lie in \[1, budget=4\], got 5"):
+        changed_settings(base, {"budget": 4, "n_initial": 5})  # asked for: not changed behind the user's back
+    with pytest.raises(ConfigError, match="budget"):
+        changed_settings(base, {"budget": 0})
