@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
+import sys
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -27,12 +29,26 @@ BUILTINS: dict[str, str] = {
 """Built-in family names and where their factories live (imported lazily)."""
 
 
+def _import_user_module(name: str):
+    """``name`` imported; a module in the working directory is found, as ``python -m`` finds it.
+    The directory goes on sys.path, which the worker processes started afterwards inherit."""
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        cwd = os.getcwd()
+        if exc.name != name.partition(".")[0] or cwd in sys.path or not (
+                Path(cwd, f"{exc.name}.py").is_file() or Path(cwd, exc.name, "__init__.py").is_file()):
+            raise
+        sys.path.insert(0, cwd)
+        return importlib.import_module(name)
+
+
 def _load_factory(target: str) -> Callable[..., Any]:
     module_name, _, attr = target.partition(":")
     if not module_name or not attr:
         raise ConfigError(f"problem factory must look like 'package.module:factory', got {target!r}")
     try:
-        module = importlib.import_module(module_name)
+        module = _import_user_module(module_name)
     except ImportError as exc:
         raise ConfigError(f"cannot import module {module_name!r} for problem {target!r}: {exc}") from exc
     try:

@@ -116,3 +116,27 @@ def test_every_command_runs_on_an_fmu_calib_did_not_build(foreign_fmus, tmp_path
     assert json.loads((tmp_path / "sim" / "cost.json").read_text())["J"] == pytest.approx(result["best_f"], abs=1e-9)
     _ok(["report", bench, "-o", tmp_path / "report.html"])
     assert "could not be drawn" not in (tmp_path / "report.html").read_text()
+
+
+def test_a_factory_module_in_the_working_directory_is_found_by_every_worker(tmp_path):
+    # The user's own `calib` in a shell, their module beside them, nothing on PYTHONPATH.
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    shutil.copy(Path(__file__).with_name("user_plants.py"), tmp_path / "my_plant.py")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # The console script, not `python -c`, which would put the working directory on sys.path itself.
+    calib = [str(Path(sys.executable).with_name("calib"))]
+    done = subprocess.run([*calib, "dataset", "--problem", "my_plant:make", "-n", "2", "--optimizer", "glis",
+                           "--budget", "8", "-k", "4", "--workers", "2", "-o", "ds"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr + done.stdout
+    data = load_dataset(tmp_path / "ds")
+    assert data["instance"].nunique() == 2 and data["ok"].all() and len(data) == 8
+    # A module that is not there is one line naming it.
+    done = subprocess.run([*calib, "simulate", "--problem", "nosuch_plant:make", "-o", "sim"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True)
+    lines = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()]
+    assert done.returncode != 0 and len(lines) == 1 and "cannot import module 'nosuch_plant'" in lines[0]
