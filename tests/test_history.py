@@ -107,3 +107,24 @@ def test_a_factory_object_without_a_spec_is_rebuilt_from_how_it_was_built(monkey
     bare = DeclaredFamily(again.inner.obj)
     with pytest.raises(ConfigError, match="has no spec: say how a worker rebuilds it"):
         bare.spec
+
+
+def test_a_factory_objects_evaluate_may_leave_out_the_seed_and_a_wrong_one_is_refused():
+    class NoSeed:
+        x_space = Space.box(["x"], [-1.0], [1.0])
+        theta_space = Space.box(["t"], [0.0], [1.0])
+        spec = {"name": "noseed"}
+
+        def evaluate(self, x, theta):  # a plant without noise
+            return float((x[0] - theta[0]) ** 2)
+
+    r = drive(make_optimizer("glis", [-1.0], [1.0], seed=1, n_initial=4), DeclaredFamily(NoSeed()), [0.3], 8)
+    assert r.ok.all() and r.best_f < 0.05
+
+    class OneArgument(NoSeed):
+        def evaluate(self, x):
+            return 0.0
+
+    with pytest.raises(ConfigError, match=r"OneArgument.evaluate must take \(x, theta\) or \(x, theta, seed\); "
+                                          r"it takes \(x\)"):
+        DeclaredFamily(OneArgument())

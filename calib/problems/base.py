@@ -157,6 +157,7 @@ class DeclaredFamily(BaseFamily):
     def __init__(self, obj: Any, default_spec: Mapping[str, Any] | None = None):
         self.obj = obj
         self._default_spec = dict(default_spec or {})
+        self._takes_seed = _takes_seed(obj.evaluate, type(obj).__name__)
         self.name = str(getattr(obj, "name", type(obj).__name__))
         self.theta_space, self.x_space = obj.theta_space, obj.x_space
         for attr in ("failure_value", "vectorised", "output_names", "input_names", "default_x", "default_theta",
@@ -179,13 +180,32 @@ class DeclaredFamily(BaseFamily):
         return sample(n, seed) if sample is not None else super().sample_theta(n, seed)
 
     def evaluate(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Evaluation | float:
-        return self.obj.evaluate(x, theta, seed)
+        return self.obj.evaluate(x, theta, seed) if self._takes_seed else self.obj.evaluate(x, theta)
 
     def values(self, X: np.ndarray, theta: np.ndarray) -> np.ndarray:
         return self.obj.values(X, theta)
 
     def experiment(self, x: np.ndarray, theta: np.ndarray, seed: int = 0) -> Any:
         return self.obj.experiment(x, theta, seed)
+
+
+def _takes_seed(evaluate: Callable[..., Any], owner: str) -> bool:
+    """Whether a user's ``evaluate`` takes (x, theta, seed); (x, theta) is a plant without noise.
+    Anything else would fail every experiment, so it is refused when the family is built."""
+    import inspect
+
+    try:
+        params = list(inspect.signature(evaluate).parameters.values())
+    except (TypeError, ValueError):
+        return True  # a builtin or C callable: call it as documented
+    if any(p.kind is p.VAR_POSITIONAL for p in params):
+        return True
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    required = [p for p in positional if p.default is p.empty]
+    if len(required) > 3 or len(positional) < 2:
+        raise ConfigError(f"{owner}.evaluate must take (x, theta) or (x, theta, seed); it takes "
+                          f"({', '.join(p.name for p in params)})")
+    return len(positional) >= 3
 
 
 Family = BaseFamily
