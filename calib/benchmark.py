@@ -143,7 +143,9 @@ CARTPOLE_MEDIUM = Protocol(
     # better than the stored optima on 10 of the 12 test plants.
     train_plants=24, train_optimizer="glis", train_budget=300, keep=100, transfer=True,
     latent_dim=3, lam=0.5, epochs=3000,
-    # 24 held-out plants (issue 17): the figures above are from 12.
+    # 24 held-out plants (issue 17): the figures above are from 12. On the 24, Meta-GLIS (the
+    # autoencoder's start, 'latent') reaches -0.243 at 30 (paper's Meta-GLIS -0.225, stored
+    # -0.219), paired better than the best other method at 10, 20 and 30, undecided at 5.
     test_plants=24, budget=30, glis_budget=30, reference="glis", reference_budget=30,
     methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
     latent_searches=("meta-glis=linear", "meta-glis=pca"),
