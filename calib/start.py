@@ -71,8 +71,9 @@ class StartChoice:
     def summary(self) -> str:
         other = next(c for c in CANDIDATES if c != self.stages)
         total = self.plants * len(self.checkpoints)
+        plants = f"{self.plants} selection plant" + ("s" if self.plants != 1 else "")
         line = (f"Meta-GLIS starts with {self.stages!r}: lower than {other!r} at {self.wins[self.stages]} and higher "
-                f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {self.plants} selection plant{'s' if self.plants != 1 else ''}")
+                f"at {self.wins[other]} of {total} (plant, budget) checkpoints on {plants}")
         return line + (f" of {self.planned} planned (the rest could not change the choice)" if self.stopped_early else "")
 
     @classmethod

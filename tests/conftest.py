@@ -36,3 +36,14 @@ def foreign_fmus(tmp_path_factory) -> dict[str, Path]:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.build_all(tmp_path_factory.mktemp("foreign-fmus"))
+
+
+@pytest.fixture(scope="session")
+def families():
+    """The TOML family texts of tests/fmus/families.py over the hand-written FMUs."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("calib_test_families", Path(__file__).parent / "fmus" / "families.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

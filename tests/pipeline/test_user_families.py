@@ -20,7 +20,6 @@ from calib_cli.main import app
 
 pytestmark = pytest.mark.slow  # real sweeps, fits and validations through worker processes
 runner = CliRunner()
-FAMILIES = Path(__file__).resolve().parents[1] / "fmus"
 
 
 def _ok(args: list[str]) -> str:
@@ -87,12 +86,7 @@ def test_every_command_runs_on_a_factory_without_a_spec(user_plants_on_path, tmp
         assert row["mean_best@6"] == pytest.approx(at6, rel=1e-12)
 
 
-def test_every_command_runs_on_an_fmu_calib_did_not_build(foreign_fmus, tmp_path):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("calib_test_families", FAMILIES / "families.py")
-    families = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(families)
+def test_every_command_runs_on_an_fmu_calib_did_not_build(families, foreign_fmus, tmp_path):
     toml = families.write(tmp_path, foreign_fmus["Oscillator3"])
     options = [a for o in families.TIMING_OPTIONS for a in ("-p", o)]
     bench = tmp_path / "bench"
