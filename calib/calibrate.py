@@ -13,14 +13,14 @@ import os
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
 
 from calib.errors import ConfigError, DataError
 from calib.history import best_row, drive, frame
-from calib.optim.base import AskTellOptimizer
+from calib.optim.base import AskTellOptimizer, Outcome
 from calib.manifest import DirLock, temp_file, write_json, write_manifest
 from calib.problems.base import Family
 from calib.space import Space
@@ -324,12 +324,16 @@ def calibrate(
     method: str = "meta-glis",
     stored: StoredOptima | None = None,
     training_theta: Space | None = None,
+    progress: Callable[[int], None] | None = None,
+    journal: CalibrationJournal | None = None,
 ) -> CalibrationResult:
     """Run Meta-GLIS on plant ``theta`` of ``family`` and return the full history.
 
     ``stored``: the training optima, needed by the 'data' and 'nearest' initial designs.
     A theta outside the training box (``training_theta``, default the family's) is calibrated
-    with a warning: the latent space was learned on other plants.
+    with a warning: the latent space was learned on other plants. ``progress(n)`` after each
+    experiment; ``journal``: where each experiment is recorded as it ends, and from which an
+    interrupted calibration resumes.
     """
     theta = (training_theta or family.theta_space).check(theta, "theta", outside="warn")
     if int(embedding.latent_dim) < 1:
@@ -341,7 +345,9 @@ def calibrate(
         )
     if stored is None:
         stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
-    result = drive(meta_glis(embedding, settings, stored, theta), family, theta, settings.budget, seed=experiment_seed)
+    replay, record = (journal.replay(), journal.record) if journal is not None else ((), None)
+    result = drive(meta_glis(embedding, settings, stored, theta), family, theta, settings.budget, seed=experiment_seed,
+                   progress=progress, replay=replay, record=record)
     history = frame(result, family.x_space.names, method)
     best = best_row(history)
     zcols = [c for c in history.columns if c.startswith("z.")]
@@ -351,6 +357,56 @@ def calibrate(
         best_f=float(best["f"]),
         best_z=best[zcols].to_numpy(dtype=float) if zcols else None,
     )
+
+
+class CalibrationJournal:
+    """The experiments of a calibration in progress, one fsynced journal line each (the run
+    store's journal), so that an interrupted ``calib calibrate`` loses at most the experiment
+    it was running: run again into the same directory, it replays them (Meta-GLIS is seeded and
+    asks the same points again) and goes on. The first line is the calibration's key (model fit,
+    settings, plant, seeds, family); a directory holding another calibration's journal is refused."""
+
+    EVENT = "experiment"
+
+    def __init__(self, out_dir: str | Path, key: Mapping[str, Any]):
+        from calib.dataset.store import RunStore, describe_difference
+
+        self.store = RunStore(out_dir, "calibration")
+        self.key = json.loads(json.dumps(dict(key), sort_keys=True, default=str))
+        entries = self.store.entries()
+        if not entries:
+            Path(out_dir).mkdir(parents=True, exist_ok=True)
+            self.store.append({"event": "calibration", "key": self.key})
+            entries = self.store.entries()
+        head = entries[0]
+        if head.get("event") != "calibration":
+            raise DataError(f"{self.store.journal} is not the journal of a calibration; use a new --out directory")
+        diff = describe_difference(head.get("key", {}), self.key)
+        if diff and not any(e.get("event") == self.EVENT for e in entries):
+            # Stopped before its first experiment ended (a bad option, say): nothing to keep.
+            self.store.journal.unlink()
+            self.store.append({"event": "calibration", "key": self.key})
+            entries, diff = self.store.entries(), ""
+        if diff:
+            raise DataError(f"{out_dir} holds an interrupted calibration with other inputs ({diff}); rerun its own "
+                            "command to resume it, or use a new --out directory")
+        self._done = [e for e in entries[1:] if e.get("event") == self.EVENT]
+
+    def replay(self) -> list[tuple[np.ndarray, Outcome]]:
+        """(x, outcome) of every experiment recorded so far, in order."""
+        return [(np.asarray(e["x"], dtype=float),
+                 Outcome(float(e["value"]), bool(e["ok"]), str(e["reason"]), dict(e["info"]), float(e["seconds"]),
+                         int(e["attempts"]))) for e in self._done]
+
+    def record(self, x: np.ndarray, outcome: Outcome) -> None:
+        info = {k: v.item() if isinstance(v, np.generic) else v for k, v in outcome.info.items()}
+        self.store.append({"event": self.EVENT, "x": np.asarray(x, dtype=float).tolist(), "value": outcome.value,
+                           "ok": outcome.ok, "reason": outcome.reason, "info": info, "seconds": outcome.seconds,
+                           "attempts": outcome.attempts})
+
+    def close(self) -> None:
+        """Once the run is saved, its history holds every experiment: the journal goes."""
+        self.store.journal.unlink(missing_ok=True)
 
 
 def save_calibration(

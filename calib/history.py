@@ -13,7 +13,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from calib.optim.base import OptimResult, Optimizer, run
+from calib.optim.base import OptimResult, Optimizer, Outcome, run
 from calib.problems.base import Family
 
 
@@ -25,8 +25,11 @@ def drive(
     *,
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
+    replay: Sequence[tuple[np.ndarray, Outcome]] = (),
+    record: Callable[[np.ndarray, Outcome], None] | None = None,
 ) -> OptimResult:
-    """Minimise f(x; theta) with ``optimizer`` for ``budget`` experiments of seed ``seed``.
+    """Minimise f(x; theta) with ``optimizer`` for ``budget`` experiments of seed ``seed``
+    (``replay``, ``record``: resuming an interrupted run, see :func:`calib.optim.base.run`).
 
     A vectorised family's formula evaluates whole populations at once (for optimisers that
     propose them); a closed-loop family runs one experiment per point.
@@ -35,7 +38,7 @@ def drive(
     space = family.x_space
     batch = (lambda X: family.values(space.clip(X), theta)) if family.vectorised else None
     return run(optimizer, lambda x: family.evaluate(space.clip(x), theta, seed), budget, batch=batch,
-               failure_value=family.failure_value, progress=progress)
+               failure_value=family.failure_value, progress=progress, replay=replay, record=record)
 
 
 def frame(result: OptimResult, x_names: Sequence[str], method: str = "") -> pd.DataFrame:

@@ -9,10 +9,11 @@ it wrote. The CLI commands call these functions.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -158,18 +159,21 @@ class Calibration:
 def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | None = None,
                     out: str | os.PathLike | None = None, *, settings: Any = None, problem: Any = None,
                     problem_options: Mapping[str, Any] | None = None, dataset: Any = None,
-                    experiment_seed: int = 0) -> Calibration:
+                    experiment_seed: int = 0, progress: Any = None) -> Calibration:
     """Meta-GLIS on one plant of the model's family.
 
     ``theta``: the plant, a mapping name -> value (the others at the centre of the box) or the
     whole vector. ``settings``: changes to the model's Meta-GLIS settings (a mapping), or a whole
     MetaGLISSettings; the guarantee of a validation applies only to the settings it validated.
     ``out``: a new directory for the history, result and manifest (an existing calibration is
-    never overwritten).
+    never overwritten); each experiment is journaled there as it ends, and the same call after
+    an interruption resumes from the journal. ``progress(n)`` after each experiment.
     """
-    from calib.calibrate import calibrate, save_calibration, theta_from_options
+    from calib.calibrate import CalibrationJournal, calibrate, save_calibration, theta_from_options
+    from calib.manifest import DirLock
+    from calib.start import fit_digest
     from calib.embed import load_embedding
-    from calib.problems import resolve_family
+    from calib.problems import family_from
     from calib.stored import load_stored
 
     model_dir = run_path(model)
@@ -182,7 +186,7 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
     spec = problem if problem is not None else manifest.spec
     if not spec:
         raise DataError(f"{model_dir} does not record its problem; pass a problem")
-    family = resolve_family(spec, problem_options)
+    family = family_from(spec, problem_options)
     if isinstance(theta, Mapping) or theta is None:
         th = theta_from_options(family, theta, None)
     else:
@@ -195,10 +199,15 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
             raise ConfigError(f"{what} needs the training dataset, and {dataset or 'none'} is not a directory; pass "
                               "the dataset, or use stages 'latent' with initial 'lhs'")
         stored = load_stored(dataset, family.spec)
-    with warnings.catch_warnings(record=True) as caught:
+    embedding = load_embedding(model_dir)
+    lock = DirLock(out, "calibration") if out is not None else contextlib.nullcontext()
+    with lock, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = calibrate(family, th, load_embedding(model_dir), cal, experiment_seed=experiment_seed, stored=stored,
-                           training_theta=manifest.space("theta"))
+        journal = None if out is None else CalibrationJournal(out, {
+            "model": fit_digest(model_dir), "settings": asdict(cal), "theta": th.tolist(),
+            "experiment_seed": experiment_seed, "problem": family.spec})
+        result = calibrate(family, th, embedding, cal, experiment_seed=experiment_seed, stored=stored,
+                           training_theta=manifest.space("theta"), progress=progress, journal=journal)
     warning = next((str(w.message) for w in caught if "outside the box" in str(w.message)), None)
     for w in caught:
         warnings.warn(w.message, stacklevel=2)
@@ -206,6 +215,7 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
     if out is not None:
         save_calibration(out, result, family=family, theta=th, settings=cal, model_dir=model_dir,
                          experiment_seed=experiment_seed, warning=warning, guarantee=lines)
+        journal.close()
     return Calibration(None if out is None else Path(out), result, th, cal, lines, warning)
 
 

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from calib_cli.common import user_errors
+from calib_cli.common import progress_bar, user_errors
 
 
 @user_errors
@@ -38,6 +38,8 @@ def calibrate(
     """
     import warnings
 
+    from calib.calibrate import model_settings
+    from calib.dataset.store import JOURNAL
     from calib.pipeline import calibrate_plant
     from calib.problems import parse_options
 
@@ -49,12 +51,16 @@ def calibrate(
         start(model_dir, out, problem=problem, problem_option=problem_option, theta=theta, theta_vector=theta_vector,
               dataset=dataset, changes={k: v for k, v in changes.items() if v is not None})
         return
-    th = [float(v) for v in theta_vector.split(",")] if theta_vector else parse_options(theta)
-    with warnings.catch_warnings():
+    th = [float(v) for v in theta_vector.split(",")] if theta_vector else parse_options(theta, "--theta")
+    total = budget or model_settings(model_dir).budget
+    if (out / JOURNAL).is_file() and not (out / "manifest.json").is_file():
+        typer.echo(f"resuming the interrupted calibration in {out}", err=True)
+    with warnings.catch_warnings(), progress_bar() as bar:
         warnings.simplefilter("ignore")  # the warning that matters is printed as one line below
+        task = bar.add_task("calibration experiments", total=total, status="")
         run = calibrate_plant(model_dir, th, out, settings={k: v for k, v in changes.items() if v is not None},
                               problem=problem, problem_options=parse_options(problem_option), dataset=dataset,
-                              experiment_seed=experiment_seed)
+                              experiment_seed=experiment_seed, progress=lambda n: bar.update(task, completed=n))
     if run.warning:
         typer.echo(f"warning: {run.warning}", err=True)
     fails = int((~run.result.history["ok"]).sum())

@@ -108,7 +108,7 @@ def start(model_dir: Path, out: Path, *, problem, problem_option, theta, theta_v
     if theta_vector:
         th = [float(v) for v in theta_vector.split(",")]
     elif theta:
-        th = {k: float(v) for k, v in parse_options(theta).items()}
+        th = {k: float(v) for k, v in parse_options(theta, "--theta").items()}
     settings = session_settings(model_dir, changes, theta_known=th is not None)
     resumed = (out / "manifest.json").is_file()
     with warnings.catch_warnings(record=True) as caught:

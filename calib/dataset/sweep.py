@@ -173,17 +173,11 @@ def run_sweep(
     calling this must guard its top level with ``if __name__ == "__main__":``, as any
     multiprocessing or Dask program must.
     """
-    from calib.problems import BaseFamily, DeclaredFamily, resolve_family
+    from calib.problems import family_from
 
     if plan not in PLAN_KINDS:
         raise ConfigError(f"unknown plan {plan!r}; use one of {', '.join(PLAN_KINDS)}")
-    if isinstance(problem, (str, Path, Mapping)):
-        family = resolve_family(str(problem) if isinstance(problem, Path) else problem, problem_options)
-    else:
-        # A family object: workers rebuild it from its spec, so that spec must resolve there.
-        if problem_options:
-            raise ConfigError("problem options go with a problem name or spec, not with a family object")
-        family = problem if isinstance(problem, BaseFamily) else DeclaredFamily(problem)
+    family = family_from(problem, problem_options)
     settings = settings.resolved(family)
     executor = make_executor(workers=workers, scheduler=scheduler, dask_workers=dask_workers, retries=settings.retries)
     sweep_plan: SweepPlan = make_plan(family, plan, n, seed, table=plan_file, levels=levels)

@@ -31,13 +31,13 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 
-from calib.errors import CONFIGURATION, TRANSIENT, ConfigError
+from calib.errors import CONFIGURATION, TRANSIENT, ConfigError, DataError
 from calib.settings import settings_dict
 
 FAILURE_MARGIN = 0.1
@@ -118,6 +118,21 @@ def experiment(call: Callable[[], Any], retries: int = RETRIES) -> Outcome:
         raw, ok, reason = as_outcome(value)
         info = {k: v for k, v in dict(getattr(value, "info", None) or {}).items() if np.isscalar(v)}
         return Outcome(raw, ok, reason, info, time.perf_counter() - t0, attempts)
+
+
+REPLAY_TOLERANCE = 1e-9
+"""A replayed point may differ from the recorded one by this fraction of each variable's range
+(the last bits of a linear-algebra library's sums), no more."""
+
+
+def _replayed(x: np.ndarray, recorded: tuple[np.ndarray, Outcome], i: int,
+              width: np.ndarray) -> tuple[np.ndarray, Outcome]:
+    """The recorded experiment ``i`` in place of asked ``x``, after checking that they agree."""
+    rx, outcome = np.asarray(recorded[0], dtype=float), recorded[1]
+    if rx.shape != x.shape or not np.all(np.abs(rx - x) <= REPLAY_TOLERANCE * np.maximum(width, 1e-300)):
+        raise DataError(f"experiment {i} of the record was run at another point than the optimiser asks for now; "
+                        "the record belongs to another search (another model, settings or calib version)")
+    return rx, outcome
 
 
 def penalty_value(best: float, worst: float, failure_value: float = math.inf) -> float:
@@ -517,6 +532,8 @@ def run(
     failure_value: float = math.inf,
     retries: int = RETRIES,
     progress: Callable[[int], None] | None = None,
+    replay: Sequence[tuple[np.ndarray, Outcome]] = (),
+    record: Callable[[np.ndarray, Outcome], None] | None = None,
 ) -> OptimResult:
     """Minimise ``objective`` with ``optimizer`` until its history holds ``budget`` evaluations.
 
@@ -530,6 +547,13 @@ def run(
     The budget counts everything the optimiser was told, so an optimiser that already holds k
     evaluations (resumed, or told stored points) makes ``budget - k`` more. ``progress(n)`` is
     called with the number of evaluations after each one.
+
+    Resuming an interrupted run (ask/tell optimisers): ``replay`` holds the (x, outcome) of the
+    experiments it already ran, in order. A seeded optimiser asks the same points again, and each
+    is told its recorded outcome instead of being run again; an asked point that is not the
+    recorded one is an error (another search wrote the record). ``record(x, outcome)`` is called
+    after each new experiment, before the optimiser is told, so that an interruption loses at
+    most the experiment in progress.
     """
     budget = int(budget)
     if budget < 1:
@@ -560,11 +584,21 @@ def run(
         return history.add_values(X, raw, each)
 
     if isinstance(optimizer, AskTellOptimizer):
+        replayed = list(replay)
         while len(history) < budget:
             x = np.asarray(optimizer.ask(), dtype=float)
-            optimizer.tell(x, evaluate(x[None, :])[0])
+            i = len(history)
+            if i < len(replayed):
+                x, outcome = _replayed(x, replayed[i], i, optimizer.upper - optimizer.lower)
+            else:
+                outcome = evaluate(x[None, :])[0]
+                if record:
+                    record(x, outcome)
+            optimizer.tell(x, outcome)
             if progress:
                 progress(len(history))
+    elif replay or record:
+        raise ConfigError(f"only an ask/tell optimiser resumes an interrupted run; {optimizer.name!r} is driven")
     elif isinstance(optimizer, DrivenOptimizer):
 
         def evaluate_rows(X: np.ndarray) -> np.ndarray:

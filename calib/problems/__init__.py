@@ -85,6 +85,17 @@ def _call_factory(factory: Callable[..., Any], options: Mapping[str, Any], label
     return DeclaredFamily(family, default_spec={"name": label, "options": dict(options)})
 
 
+def family_from(problem: Any, options: Mapping[str, Any] | None = None) -> Family:
+    """The family a library call names: a spec (a name, a TOML path, a ``{"name", "options"}``
+    mapping) with ``options``, or a family object (a BaseFamily, or a user's object seen through
+    the declared protocol), whose spec must then resolve in any worker it is sent to."""
+    if isinstance(problem, (str, Path, Mapping)):
+        return resolve_family(str(problem) if isinstance(problem, Path) else problem, options)
+    if options:
+        raise ConfigError("problem options go with a problem name or spec, not with a family object")
+    return problem if isinstance(problem, BaseFamily) else DeclaredFamily(problem)
+
+
 def resolve_family(spec: str | Mapping[str, Any], options: Mapping[str, Any] | None = None) -> Family:
     """Build a family from a spec string (or a ``{"name", "options"}`` mapping)."""
     if isinstance(spec, Mapping):
@@ -127,15 +138,16 @@ def cached_family(spec: Mapping[str, Any]) -> Family:
     return _cached(json.dumps(dict(spec), sort_keys=True))
 
 
-def parse_options(items: list[str] | None) -> dict[str, Any]:
-    """Parse ``key=value`` strings; values are read as JSON where possible (numbers, bools)."""
+def parse_options(items: list[str] | None, what: str = "problem option") -> dict[str, Any]:
+    """Parse ``key=value`` strings (``what`` names them in the error); values are read as JSON
+    where possible (numbers, bools)."""
     import json
 
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ConfigError(f"problem option must look like key=value, got {item!r}")
+            raise ConfigError(f"{what} must look like key=value, got {item!r}")
         try:
             out[key.strip()] = json.loads(value)
         except json.JSONDecodeError:
