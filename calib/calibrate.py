@@ -200,9 +200,16 @@ def guarantee_lines(model_dir: str | Path, settings: MetaGLISSettings) -> list[s
         return [f"no guarantee: this model has not been validated (calib validate MODEL_DIR -m {need} gives the bound "
                 f"at alpha 0.1, delta 0.05; fewer plants need --no-bound and give no bound)"]
     if not matching:
-        other = every[0]["covers"]
-        diff = ", ".join(f"{k}={other.get(k)!r}" for k, v in covered(settings).items() if other.get(k) != v)
-        return [f"no guarantee: the validations of this model do not cover these settings (validated with {diff})"]
+        wanted = covered(settings)
+
+        def differing(entry: Mapping[str, Any]) -> list[str]:
+            other = entry.get("covers") or {}
+            return [f"{k}={other.get(k)!r}" for k, v in wanted.items() if other.get(k) != v]
+
+        # The validation nearest to these settings says what to change (the latest among equals).
+        diff = ", ".join(min((differing(e) for e in every), key=len))
+        return [f"no guarantee: the validations of this model do not cover these settings (the nearest was "
+                f"validated with {diff})"]
     lines = []
     for entry in matching[:1]:
         for name, bound in sorted(entry.get("bounds", {}).items()):
@@ -447,6 +454,9 @@ def theta_from_options(family: Family, values: Mapping[str, float] | None, vecto
     """theta from ``name=value`` pairs (others at the box centre) or a full vector."""
     space = family.theta_space
     if vector:
+        if len(vector) != space.dim:
+            raise ConfigError(f"the theta vector has {len(vector)} values; the family's theta has {space.dim} "
+                              f"({', '.join(space.names)})")
         return space.check(np.asarray(vector, dtype=float), "theta")
     theta = (space.lower + space.upper) / 2
     for name, value in (values or {}).items():

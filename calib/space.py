@@ -133,7 +133,8 @@ class Space:
         names = self.names
         if name not in names:
             close = difflib.get_close_matches(name, names, n=3)
-            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            shown = ", ".join(names[:8]) + (f" and {len(names) - 8} more" if len(names) > 8 else "")
+            hint = f"; did you mean {', '.join(close)}?" if close else f"; the variables are {shown}"
             raise ConfigError(f"unknown variable {name!r}{hint}")
         return names.index(name)
 

@@ -50,6 +50,12 @@ def test_variables_and_spaces_refuse_bad_definitions():
         Space.from_dicts([{"name": "a", "lowr": 0, "upper": 1}])
     with pytest.raises(ConfigError, match="did you mean a"):
         Space.box(["a"], [0], [1]).index("aa")
+    # Nothing close: the names the user can choose from (the first eight of many).
+    with pytest.raises(ConfigError, match=r"unknown variable 'q'; the variables are M, m, L$"):
+        Space.box(["M", "m", "L"], [0] * 3, [1] * 3).index("q")
+    many = [f"p{i}" for i in range(10)]
+    with pytest.raises(ConfigError, match=r"the variables are p0, p1, p2, p3, p4, p5, p6, p7 and 2 more$"):
+        Space.box(many, [0] * 10, [1] * 10).index("zzz")
 
 
 def test_round_trip_sampling_and_widening(box):

@@ -116,3 +116,29 @@ def test_a_budget_below_the_models_n_initial_takes_n_initial_down():
         changed_settings(base, {"budget": 4, "n_initial": 5})  # asked for: not changed behind the user's back
     with pytest.raises(ConfigError, match="budget"):
         changed_settings(base, {"budget": 0})
+
+
+def test_without_a_covering_validation_the_nearest_one_says_what_differs(tmp_path):
+    import json
+    from dataclasses import replace
+
+    from calib.calibrate import VALIDATIONS, covered, guarantee_lines
+
+    mine = MetaGLISSettings(budget=30, initial="data")
+    near = covered(replace(mine, budget=20))
+    far = covered(replace(mine, budget=50, initial="nearest", delta=0.1))
+    # The far one is the latest: the line must still name only what the near one changes.
+    (tmp_path / VALIDATIONS).write_text("".join(json.dumps({"covers": c}) + "\n" for c in (near, far)))
+    line, = guarantee_lines(tmp_path, mine)
+    assert line.endswith("(the nearest was validated with budget=20)"), line
+    (tmp_path / VALIDATIONS).write_text(json.dumps({"covers": covered(mine), "bounds": {}, "m": 5}) + "\n")
+    assert guarantee_lines(tmp_path, mine) == []
+
+
+def test_a_theta_vector_of_the_wrong_length_names_the_familys_theta():
+    from calib.calibrate import theta_from_options
+
+    fam = RosenbrockFamily(3)
+    with pytest.raises(ConfigError, match=rf"the theta vector has 3 values; the family's theta has {fam.theta_space.dim} "
+                                          rf"\({', '.join(fam.theta_space.names)}\)"):
+        theta_from_options(fam, None, [1.0, 2.0, 3.0])
