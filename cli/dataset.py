@@ -188,8 +188,9 @@ def transfer(
 
         summary = transfer_optima(run_dir, nearest=nearest, workers=workers, scheduler=scheduler,
                                   dask_workers=dask_workers, progress=show)
+    improved = f"{summary.improved} plant" + ("s" if summary.improved != 1 else "")
     typer.echo(
         f"transfer pass of {run_dir}: {summary.plants} plants ({summary.resumed} from earlier runs), "
         f"{summary.evaluations} experiments ({summary.failed_evaluations} failed) in {summary.seconds:.1f} s; "
-        f"{summary.improved} plants found a better point than their own search"
+        f"{improved} found a better point than their own search"
     )

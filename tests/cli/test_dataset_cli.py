@@ -32,6 +32,10 @@ def test_dataset_command_runs_resumes_and_summarises(tmp_path):
     moved = runner.invoke(app, ["dataset", "transfer", str(out), "--workers", "1"])
     assert moved.exit_code == 0, moved.output
     assert "3 plants (0 from earlier runs), 6 experiments (0 failed)" in moved.output
+    import re
+
+    found = re.search(r"; (\d+) (plants?) found a better point", moved.output)
+    assert found and (found.group(2) == "plant") == (found.group(1) == "1"), moved.output
     info = runner.invoke(app, ["dataset", "info", str(out)])
     assert "transfer pass (every other plant): 3/3 plants, 6 experiments (0 failed)" in info.output
     other = runner.invoke(app, ["dataset", "transfer", str(out), "--nearest", "1"])
