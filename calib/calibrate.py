@@ -177,7 +177,11 @@ def record_validation(model_dir: str | Path, entry: Mapping[str, Any]) -> None:
 
 
 def guarantees(model_dir: str | Path, settings: MetaGLISSettings) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """(validations whose bound covers ``settings``, all validations of the model), latest first."""
+    """(validations whose bound covers ``settings``, all validations of the model), latest first.
+
+    Only validations of the model's current fit count: a model trained again into the same
+    directory has not been validated, whatever its settings (the ``fit`` each entry records;
+    entries of calib versions that did not record it are taken as they are)."""
     path = Path(model_dir) / VALIDATIONS
     entries = []
     if path.is_file():
@@ -186,6 +190,11 @@ def guarantees(model_dir: str | Path, settings: MetaGLISSettings) -> tuple[list[
                 entries.append(json.loads(line))
             except json.JSONDecodeError:
                 continue  # a torn line of a killed writer
+    if any("fit" in e for e in entries):
+        from calib.start import fit_digest
+
+        fit = fit_digest(model_dir)
+        entries = [e for e in entries if e.get("fit", fit) == fit]
     entries.reverse()
     return [e for e in entries if e.get("covers") == covered(settings)], entries
 

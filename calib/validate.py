@@ -676,8 +676,11 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
     write_json(out / "bounds.json", bounds)
     model_dir = manifest.model_dir
     if model_dir and Path(model_dir).is_dir() and manifest.get("covers") is not None:
+        from calib.start import fit_digest
+
         record_validation(model_dir, {
             "validation": str(out.resolve()), "covers": manifest["covers"], "m": int(len(wide)),
+            "fit": fit_digest(model_dir),
             "alpha": s["alpha"], "delta": s["delta"], "model_sha256": manifest.inputs.get("model_sha256"),
             "bounds": {name: (e["bound"] or {}).get("bound") for name, e in bounds.items()},
         })

@@ -63,9 +63,21 @@ def test_a_model_refitted_in_place_is_not_mixed_into_its_old_validation(rosen_ru
     # The same fit again is the same model: the validation resumes.
     train_model(rosen_run["dataset"], model, kind="pca", settings={"latent_dim": 2})
     validate(model, tmp_path / "v", s, workers=1)
+    from dataclasses import replace
+
+    from calib.calibrate import guarantee_lines, guarantees, model_settings
+
+    ran = replace(model_settings(model), budget=SMALL["budget"], n_initial=SMALL["n_initial"])
+    matching, every = guarantees(model, ran)
+    assert len(matching) == len(every) == 2 and {e["validation"] for e in every} == {str((tmp_path / "v").resolve())}
     train_model(rosen_run["dataset"], model, kind="pca", settings={"latent_dim": 1})
     with pytest.raises(ConfigError, match="model was refitted"):
         validate(model, tmp_path / "v", s, workers=1)
+    # Its validations list still holds the old fit's line; calibrate must not offer it for this fit.
+    assert (model / "validations.jsonl").read_text().count("\n") == 2
+    assert guarantees(model, ran) == ([], [])
+    line, = guarantee_lines(model, ran)
+    assert line.startswith("no guarantee: this model has not been validated"), line
 
 
 def test_training_seed_is_refused(rosen_run, tmp_path):
