@@ -26,14 +26,16 @@ SAME = ["eval", "f", "ok", "reason", "best_so_far", "stage", "z.0", "z.1"]
 class Counting(RosenbrockFamily):
     """Rosenbrock n = 3 that counts its experiments and, like a Ctrl-C, interrupts the one after ``stop_after``."""
 
-    def __init__(self, stop_after: int | None = None):
+    def __init__(self, stop_after: int | None = None, crashes: bool = True):
         super().__init__(3)
-        self.calls, self.stop_after = 0, stop_after
+        self.calls, self.stop_after, self.crashes = 0, stop_after, crashes
 
     def evaluate(self, x, theta, seed=0):
         if self.stop_after is not None and self.calls == self.stop_after:
             raise KeyboardInterrupt
         self.calls += 1
+        if self.crashes and x[0] < 0:  # a crashed simulation, in part of the box: replayed as a failure
+            raise RuntimeError("solver diverged")
         return super().evaluate(x, theta, seed)
 
 
@@ -45,9 +47,9 @@ def _x(history: pd.DataFrame) -> np.ndarray:
     return history[[c for c in history.columns if c.startswith("x.")]].to_numpy()
 
 
-def _interrupted(model, out, stop_after=6):
+def _interrupted(model, out, stop_after=6, crashes=True):
     with pytest.raises(KeyboardInterrupt):
-        calibrate_plant(model, _theta(), out, settings=SETTINGS, problem=Counting(stop_after))
+        calibrate_plant(model, _theta(), out, settings=SETTINGS, problem=Counting(stop_after, crashes))
     lines = [json.loads(line) for line in (out / JOURNAL).read_text().splitlines()]
     assert [e["event"] for e in lines] == ["calibration"] + ["experiment"] * stop_after
     assert not (out / "manifest.json").exists()
@@ -64,7 +66,8 @@ def test_a_resumed_calibration_runs_only_the_rest_and_equals_an_uninterrupted_on
     resumed = calibrate_plant(model, _theta(), out, settings=SETTINGS, problem=rest)
     assert rest.calls == SETTINGS["budget"] - 6  # the 6 recorded experiments are not run again
     a, b = whole.result.history, resumed.result.history
-    assert set(a["stage"]) == {1, 2, 3}
+    assert set(a["stage"]) == {1, 2, 3} and 0 < (~a["ok"]).sum() < len(a)
+    assert (~a["ok"][:6]).any() and set(a.loc[~a["ok"], "reason"]) == {"RuntimeError: solver diverged"}
     pd.testing.assert_frame_equal(a[SAME], b[SAME])
     np.testing.assert_array_equal(_x(a), _x(b))
     assert (out / "manifest.json").is_file() and not (out / JOURNAL).exists()
@@ -73,9 +76,10 @@ def test_a_resumed_calibration_runs_only_the_rest_and_equals_an_uninterrupted_on
 
 def test_the_cli_resumes_an_interrupted_calibration_and_says_so(rosen_run, tmp_path):
     model = rosen_run["pca"]
-    whole = calibrate_plant(model, _theta(), None, settings=SETTINGS, problem=Counting())
+    # The CLI rebuilds the model's own family, plain Rosenbrock: no crashes on either side.
+    whole = calibrate_plant(model, _theta(), None, settings=SETTINGS, problem=Counting(crashes=False))
     out = tmp_path / "cut"
-    _interrupted(model, out, stop_after=9)
+    _interrupted(model, out, stop_after=9, crashes=False)
     options = [f"--{k.replace('_', '-')}={v}" for k, v in SETTINGS.items() if k != "n_stored"]
     theta = [f"--theta-vector={','.join(map(repr, _theta().tolist()))}"]
     # n_stored is not a CLI option, and the journal's key holds it: the model's own value (20)

@@ -68,13 +68,14 @@ def test_a_model_refitted_in_place_is_not_mixed_into_its_old_validation(rosen_ru
     from calib.calibrate import guarantee_lines, guarantees, model_settings
 
     ran = replace(model_settings(model), budget=SMALL["budget"], n_initial=SMALL["n_initial"])
-    matching, every = guarantees(model, ran)
-    assert len(matching) == len(every) == 2 and {e["validation"] for e in every} == {str((tmp_path / "v").resolve())}
+    here = str((tmp_path / "v").resolve())  # the copied model also holds the validations of its source
+    matching, _ = guarantees(model, ran)
+    assert [e["validation"] for e in matching].count(here) == 2
     train_model(rosen_run["dataset"], model, kind="pca", settings={"latent_dim": 1})
     with pytest.raises(ConfigError, match="model was refitted"):
         validate(model, tmp_path / "v", s, workers=1)
     # Its validations list still holds the old fit's line; calibrate must not offer it for this fit.
-    assert (model / "validations.jsonl").read_text().count("\n") == 2
+    assert (model / "validations.jsonl").read_text().count(here) == 2
     assert guarantees(model, ran) == ([], [])
     line, = guarantee_lines(model, ran)
     assert line.startswith("no guarantee: this model has not been validated"), line
