@@ -165,6 +165,29 @@ def covered(settings: MetaGLISSettings) -> dict[str, Any]:
             if k != "seed" and not (k == "stored_patience" and v is None)}
 
 
+START_FILE = "start.json"
+"""File of a model directory with the evidence of its start (calib.start)."""
+
+
+def fit_digest(model_dir: str | Path) -> str:
+    """Checksum of a model's fitted embedding: its files except its Meta-GLIS settings, start,
+    validations and manifest, and except the fit's duration, so that the same seeded fit run
+    again has the same digest."""
+    import hashlib
+
+    from calib.manifest import files_sha256
+
+    folder = Path(model_dir)
+    h = hashlib.sha256(files_sha256(folder, exclude=("manifest.json", VALIDATIONS, MODEL_SETTINGS, START_FILE,
+                                                     "model.json")).encode())
+    if (folder / "model.json").is_file():
+        fitted = json.loads((folder / "model.json").read_text())
+        if isinstance(fitted.get("fit"), dict):
+            fitted["fit"].pop("seconds", None)
+        h.update(json.dumps(fitted, sort_keys=True).encode())
+    return h.hexdigest()
+
+
 def record_validation(model_dir: str | Path, entry: Mapping[str, Any]) -> None:
     """Append one validation's bounds to the model's list (an O_APPEND line: never torn by a
     concurrent writer)."""
@@ -191,8 +214,6 @@ def guarantees(model_dir: str | Path, settings: MetaGLISSettings) -> tuple[list[
             except json.JSONDecodeError:
                 continue  # a torn line of a killed writer
     if any("fit" in e for e in entries):
-        from calib.start import fit_digest
-
         fit = fit_digest(model_dir)
         entries = [e for e in entries if e.get("fit", fit) == fit]
     entries.reverse()

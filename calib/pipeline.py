@@ -169,9 +169,8 @@ def calibrate_plant(model: Any, theta: Mapping[str, float] | Sequence[float] | N
     never overwritten); each experiment is journaled there as it ends, and the same call after
     an interruption resumes from the journal. ``progress(n)`` after each experiment.
     """
-    from calib.calibrate import CalibrationJournal, calibrate, save_calibration, theta_from_options
+    from calib.calibrate import CalibrationJournal, calibrate, fit_digest, save_calibration, theta_from_options
     from calib.manifest import DirLock
-    from calib.start import fit_digest
     from calib.embed import load_embedding
     from calib.problems import family_from
     from calib.stored import load_stored

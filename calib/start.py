@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from calib.calibrate import START_FILE, fit_digest
 from calib.errors import ConfigError
 from calib.manifest import write_json
 
@@ -42,8 +43,6 @@ CANDIDATES = ("stored+local", "latent")
 SELECTION_SEED = 7919
 """Seed of the selection plants' theta draw (sweeps use 0, validations 1000 and up)."""
 
-START_FILE = "start.json"
-"""File of a model directory with the evidence of its start."""
 
 START_PARTS = ".start-parts"
 """Folder of a model directory holding each finished selection plant until the choice is made,
@@ -194,26 +193,6 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
     return StartChoice(stages=stages, plants=len(order), budget=int(settings.budget), checkpoints=points, wins=wins,
                        best={c: best[c].tolist() for c in CANDIDATES}, planned=plants,
                        stopped_early=first is not None and first < plants)
-
-
-def fit_digest(model_dir: str | Path) -> str:
-    """Checksum of a model's fitted embedding: its files except its Meta-GLIS settings, start,
-    validations and manifest, and except the fit's duration, so that the same seeded fit run
-    again has the same digest."""
-    import hashlib
-
-    from calib.calibrate import MODEL_SETTINGS, VALIDATIONS
-    from calib.manifest import files_sha256
-
-    folder = Path(model_dir)
-    h = hashlib.sha256(files_sha256(folder, exclude=("manifest.json", VALIDATIONS, MODEL_SETTINGS, START_FILE,
-                                                     "model.json")).encode())
-    if (folder / "model.json").is_file():
-        fitted = json.loads((folder / "model.json").read_text())
-        if isinstance(fitted.get("fit"), dict):
-            fitted["fit"].pop("seconds", None)
-        h.update(json.dumps(fitted, sort_keys=True).encode())
-    return h.hexdigest()
 
 
 def _part_key(task: Mapping[str, Any], fit: str) -> dict[str, Any]:

@@ -21,7 +21,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import pandas as pd
 
-from calib.calibrate import MetaGLISSettings, covered, meta_glis, model_settings, record_validation
+from calib.calibrate import MetaGLISSettings, covered, fit_digest, meta_glis, model_settings, record_validation
 from calib.bounds import gap_bound, minimum_validation_size, order_statistic_index, performance_gap
 from calib.dataset.executors import Crash, run_tasks
 from calib.dataset.plan import plant_seeds
@@ -676,8 +676,6 @@ def summarise(run_dir: str | Path) -> dict[str, Any]:
     write_json(out / "bounds.json", bounds)
     model_dir = manifest.model_dir
     if model_dir and Path(model_dir).is_dir() and manifest.get("covers") is not None:
-        from calib.start import fit_digest
-
         record_validation(model_dir, {
             "validation": str(out.resolve()), "covers": manifest["covers"], "m": int(len(wide)),
             "fit": fit_digest(model_dir),

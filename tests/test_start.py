@@ -262,7 +262,7 @@ def test_the_same_seeded_autoencoder_fit_has_the_same_digest(tmp_path):
     """The fit's duration is in model.json; the digest that keys the selection parts leaves it out."""
     from calib.dataset import SweepSettings, run_sweep
     from calib.embed.fit import train_model
-    from calib.start import fit_digest
+    from calib.calibrate import fit_digest
 
     run_sweep({"name": "rosenbrock", "options": {"n": 3}}, tmp_path / "ds", n=12, seed=0, workers=1,
               settings=SweepSettings(optimizer="de", budget=300, keep=40))
@@ -280,7 +280,8 @@ def test_the_evidence_does_not_depend_on_the_order_plants_finished_in(tmp_path):
 
     from calib.manifest import write_json
     from calib.pipeline import choose_model_start
-    from calib.start import START_PARTS, SELECTION_SEED, _part_key, fit_digest
+    from calib.calibrate import fit_digest
+    from calib.start import START_PARTS, SELECTION_SEED, _part_key
 
     model = _model(tmp_path, "order", 1500, start_plants=0)
     other = tmp_path / "other"
