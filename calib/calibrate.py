@@ -410,11 +410,12 @@ class CalibrationJournal:
 
         self.store = RunStore(out_dir, "calibration")
         self.key = json.loads(json.dumps(dict(key), sort_keys=True, default=str))
+        header = {"event": "calibration", "key": self.key}
         entries = self.store.entries()
         if not entries:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
-            self.store.append({"event": "calibration", "key": self.key})
-            entries = self.store.entries()
+            self.store.append(header)
+            entries = [header]
         head = entries[0]
         if head.get("event") != "calibration":
             raise DataError(f"{self.store.journal} is not the journal of a calibration; use a new --out directory")
@@ -422,8 +423,8 @@ class CalibrationJournal:
         if diff and not any(e.get("event") == self.EVENT for e in entries):
             # Stopped before its first experiment ended (a bad option, say): nothing to keep.
             self.store.journal.unlink()
-            self.store.append({"event": "calibration", "key": self.key})
-            entries, diff = self.store.entries(), ""
+            self.store.append(header)
+            entries, diff = [header], ""
         if diff:
             raise DataError(f"{out_dir} holds an interrupted calibration with other inputs ({diff}); rerun its own "
                             "command to resume it, or use a new --out directory")

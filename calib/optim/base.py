@@ -120,19 +120,13 @@ def experiment(call: Callable[[], Any], retries: int = RETRIES) -> Outcome:
         return Outcome(raw, ok, reason, info, time.perf_counter() - t0, attempts)
 
 
-REPLAY_TOLERANCE = 1e-9
-"""A replayed point may differ from the recorded one by this fraction of each variable's range
-(the last bits of a linear-algebra library's sums), no more."""
-
-
-def _replayed(x: np.ndarray, recorded: tuple[np.ndarray, Outcome], i: int,
-              width: np.ndarray) -> tuple[np.ndarray, Outcome]:
-    """The recorded experiment ``i`` in place of asked ``x``, after checking that they agree."""
-    rx, outcome = np.asarray(recorded[0], dtype=float), recorded[1]
-    if rx.shape != x.shape or not np.all(np.abs(rx - x) <= REPLAY_TOLERANCE * np.maximum(width, 1e-300)):
+def _replayed(x: np.ndarray, recorded: tuple[np.ndarray, Outcome], i: int) -> Outcome:
+    """The recorded outcome of experiment ``i`` in place of running asked ``x``: the point must be
+    the recorded one exactly, the rule an external session's replay follows (calib.session)."""
+    if not np.array_equal(np.asarray(recorded[0], dtype=float), x):
         raise DataError(f"experiment {i} of the record was run at another point than the optimiser asks for now; "
                         "the record belongs to another search (another model, settings or calib version)")
-    return rx, outcome
+    return recorded[1]
 
 
 def penalty_value(best: float, worst: float, failure_value: float = math.inf) -> float:
@@ -550,8 +544,8 @@ def run(
 
     Resuming an interrupted run (ask/tell optimisers): ``replay`` holds the (x, outcome) of the
     experiments it already ran, in order. A seeded optimiser asks the same points again, and each
-    is told its recorded outcome instead of being run again; an asked point that is not the
-    recorded one is an error (another search wrote the record). ``record(x, outcome)`` is called
+    is told its recorded outcome instead of being run again; an asked point that is not exactly
+    the recorded one is an error (another search wrote the record). ``record(x, outcome)`` is called
     after each new experiment, before the optimiser is told, so that an interruption loses at
     most the experiment in progress.
     """
@@ -589,7 +583,7 @@ def run(
             x = np.asarray(optimizer.ask(), dtype=float)
             i = len(history)
             if i < len(replayed):
-                x, outcome = _replayed(x, replayed[i], i, optimizer.upper - optimizer.lower)
+                outcome = _replayed(x, replayed[i], i)
             else:
                 outcome = evaluate(x[None, :])[0]
                 if record:
