@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from calib.errors import ConfigError, DataError
-from calib.history import best_row, drive, frame
+from calib.history import best_row, drive, entry_outcome, frame, outcome_entry
 from calib.optim.base import AskTellOptimizer, Outcome
 from calib.manifest import DirLock, temp_file, write_json, write_manifest
 from calib.problems.base import Family
@@ -432,15 +432,10 @@ class CalibrationJournal:
 
     def replay(self) -> list[tuple[np.ndarray, Outcome]]:
         """(x, outcome) of every experiment recorded so far, in order."""
-        return [(np.asarray(e["x"], dtype=float),
-                 Outcome(float(e["value"]), bool(e["ok"]), str(e["reason"]), dict(e["info"]), float(e["seconds"]),
-                         int(e["attempts"]))) for e in self._done]
+        return [entry_outcome(e) for e in self._done]
 
     def record(self, x: np.ndarray, outcome: Outcome) -> None:
-        info = {k: v.item() if isinstance(v, np.generic) else v for k, v in outcome.info.items()}
-        self.store.append({"event": self.EVENT, "x": np.asarray(x, dtype=float).tolist(), "value": outcome.value,
-                           "ok": outcome.ok, "reason": outcome.reason, "info": info, "seconds": outcome.seconds,
-                           "attempts": outcome.attempts})
+        self.store.append({"event": self.EVENT, **outcome_entry(x, outcome)})
 
     def close(self) -> None:
         """Once the run is saved, its history holds every experiment: the journal goes."""

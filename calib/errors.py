@@ -21,6 +21,11 @@ class DataError(CalibError, ValueError):
     """A dataset, model directory or run directory is missing, corrupt or inconsistent."""
 
 
+class ReplayMismatch(DataError):
+    """A record of experiments that the search resuming from it does not reproduce (it asks
+    another point): the record belongs to another search."""
+
+
 class FMUError(CalibError, ValueError):
     """An FMU file cannot be used: not an FMU, no co-simulation, no binary, unknown variable."""
 

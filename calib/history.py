@@ -8,12 +8,16 @@ penalised value, best-so-far over successes only.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+import json
+import os
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
-from calib.optim.base import OptimResult, Optimizer, Outcome, run
+from calib.errors import ReplayMismatch
+from calib.optim.base import AskTellOptimizer, OptimResult, Optimizer, Outcome, run
 from calib.problems.base import Family
 
 
@@ -67,3 +71,93 @@ def best_row(history: pd.DataFrame) -> pd.Series:
     none succeeded."""
     ok = history[history["ok"].astype(bool)]
     return (ok if len(ok) else history).sort_values("f", kind="stable").iloc[0]
+
+
+def outcome_entry(x: np.ndarray, outcome: Outcome) -> dict[str, Any]:
+    """One experiment as a JSON-ready record (floats round-trip exactly through JSON)."""
+    info = {k: v.item() if isinstance(v, np.generic) else v for k, v in outcome.info.items()}
+    return {"x": np.asarray(x, dtype=float).tolist(), "value": float(outcome.value), "ok": bool(outcome.ok),
+            "reason": outcome.reason, "info": info, "seconds": float(outcome.seconds), "attempts": int(outcome.attempts)}
+
+
+def entry_outcome(entry: Mapping[str, Any]) -> tuple[np.ndarray, Outcome]:
+    """(x, outcome) of a record written by :func:`outcome_entry`."""
+    return (np.asarray(entry["x"], dtype=float),
+            Outcome(float(entry["value"]), bool(entry["ok"]), str(entry["reason"]), dict(entry["info"]),
+                    float(entry["seconds"]), int(entry["attempts"])))
+
+
+class ExperimentLog:
+    """The experiments of one search in flight (a plant of a sweep, a method on a validation
+    plant), one JSON line each, so that a killed run loses at most the experiment it was running:
+    the same command replays the log through :func:`drive` and goes on.
+
+    Lines are flushed to the operating system, not fsynced: a killed process, an interrupt or a
+    dead worker keeps them; after a machine crash the log's valid prefix is kept. The run
+    directory's manifest already holds the run's inputs, so the log needs no header; a log the
+    search does not reproduce is discarded (:meth:`drive`). Writing is best effort, as the live
+    progress files are: a worker that cannot reach the run directory runs without a log.
+    """
+
+    def __init__(self, path: str | os.PathLike | None):
+        self.path = Path(path) if path else None
+        self._entries: list[dict[str, Any]] = []
+        if self.path is None or not self.path.is_file():
+            return
+        good = 0
+        with open(self.path, "rb") as fh:
+            for line in fh:
+                try:
+                    if not line.endswith(b"\n"):
+                        raise ValueError("torn")
+                    self._entries.append(json.loads(line))
+                except ValueError:
+                    break  # a torn or corrupt line: the log is its prefix before it
+                good += len(line)
+        if good != self.path.stat().st_size:
+            self._truncate(good)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def _truncate(self, size: int) -> None:
+        try:
+            with open(self.path, "r+b") as fh:
+                fh.truncate(size)
+        except OSError:
+            self.path = None
+
+    def replay(self) -> list[tuple[np.ndarray, Outcome]]:
+        return [entry_outcome(e) for e in self._entries]
+
+    def record(self, x: np.ndarray, outcome: Outcome) -> None:
+        if self.path is None:
+            return
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "ab") as fh:
+                fh.write(json.dumps(outcome_entry(x, outcome), sort_keys=True).encode() + b"\n")
+        except OSError:
+            self.path = None  # unreachable from this worker: the run goes on without a log
+
+    def drive(self, build: Callable[[], Optimizer], family: Family, theta: np.ndarray, budget: int, *,
+              seed: int = 0, progress: Callable[[int], None] | None = None) -> OptimResult:
+        """:func:`drive` with the optimiser ``build()`` returns, resumed from and recorded in this
+        log when it is ask/tell (a driven optimiser cannot replay: it runs from the start, unrecorded)."""
+        optimizer = build()
+        if not isinstance(optimizer, AskTellOptimizer) or self.path is None:
+            return drive(optimizer, family, theta, budget, seed=seed, progress=progress)
+        if self._entries:
+            try:
+                return drive(optimizer, family, theta, budget, seed=seed, progress=progress, replay=self.replay(),
+                             record=self.record)
+            except ReplayMismatch:
+                # Written by another search (another calib version, say): the run directory's
+                # manifest guards the inputs, so only the log is stale. Start the search afresh.
+                optimizer, self._entries = build(), []
+                self._truncate(0)
+        return drive(optimizer, family, theta, budget, seed=seed, progress=progress, record=self.record)
+
+    def discard(self) -> None:
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)

@@ -12,6 +12,8 @@ where it stopped when run again with the same settings.
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
@@ -26,9 +28,9 @@ from calib.bounds import gap_bound, minimum_validation_size, order_statistic_ind
 from calib.dataset.executors import Crash, run_tasks
 from calib.dataset.plan import plant_seeds
 from calib.errors import BoundError, ConfigError, DataError
-from calib.history import drive, frame as history_frame
-from calib.dataset.store import RunStore
-from calib.manifest import read_manifest, write_json, write_manifest
+from calib.history import ExperimentLog, frame as history_frame
+from calib.dataset.store import INFLIGHT, RunStore
+from calib.manifest import read_manifest, temp_file, write_json, write_manifest
 from calib.problems import cached_family
 from calib.problems.base import BaseFamily, Family
 from calib.space import Space, fingerprint
@@ -279,12 +281,14 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
         stored = StoredOptima.empty(family.theta_space.dim, family.x_space.dim)
     ctx = Context(family, theta, settings, seed, _load_embedding(task["model_dir"]), stored)
     beat = _Experiments(task.get("progress_file", ""))
+    done = _FinishedMethods(task.get("inflight_dir", ""), beat)
     if settings.reference == "glis":
         # GLIS in x as the reference gets the same settings as the "glis" method would.
-        frames = [_run(_glis_x(ctx), family, theta, settings.reference_budget, seed, "glis", beat)]
+        frames = [done(lambda log: _run(lambda: _glis_x(ctx), family, theta, settings.reference_budget, seed, "glis",
+                                        beat, log))]
     else:
-        frames = [_run(_optimizer(settings.reference, family.x_space, seed), family, theta, settings.reference_budget,
-                       seed, settings.reference, beat)]
+        frames = [done(lambda log: _run(lambda: _optimizer(settings.reference, family.x_space, seed), family, theta,
+                                        settings.reference_budget, seed, settings.reference, beat, log))]
     for name in settings.methods:
         variant = _staged_variant(name)
         builder, which = METHODS[name] if variant is None else (
@@ -294,26 +298,16 @@ def run_plant(task: Mapping[str, Any]) -> pd.DataFrame:
             raise DataError(f"method {name!r} needs the training dataset, which the model does not name")
         if name == "stored" or variant == "stored":
             budget = min(budget, len(stored))
-        frames.append(_run(builder(ctx), family, theta, budget, seed, name, beat))
+        frames.append(done(lambda log: _run(lambda: builder(ctx), family, theta, budget, seed, name, beat, log)))
     for how, path, label in extra_searches(settings.extra_models):
         emb = _load_embedding(path)
         if how == LATENT_PREFIX:
             # Another latent space is compared by its search alone (the stages add the same
             # stored optima and local search to any of them).
-            frames.append(_run(_meta_glis(ctx, emb, stages="latent"), family, theta, settings.budget, seed, label, beat))
+            frames.append(done(lambda log: _run(lambda: _meta_glis(ctx, emb, stages="latent"), family, theta,
+                                                settings.budget, seed, label, beat, log)))
             continue
-        budget = settings.floor_budget if how == "floor" else settings.budget
-        latent = LatentFamily(family, emb)
-        frame = _run(_optimizer("de" if how == "floor" else how, latent.x_space, seed), latent, theta, budget, seed,
-                     label, beat)
-        Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
-        X = emb.decode(Z)
-        frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
-        for j, z in enumerate(Z.T):
-            frame[f"z.{j}"] = z
-        for j, n in enumerate(family.x_space.names):
-            frame[f"x.{n}"] = X[:, j]
-        frames.append(frame)
+        frames.append(done(lambda log: _latent_search(how, emb, family, theta, settings, seed, label, beat, log)))
     for frame in frames:
         frame.insert(0, "plant", int(task["plant"]))
     history = pd.concat(frames, ignore_index=True)
@@ -403,6 +397,54 @@ class _Experiments:
         self._beat(self.before)
 
 
+class _FinishedMethods:
+    """The methods a validation plant has finished, and the experiments of the one it is running,
+    kept in ``inflight_dir`` (``RUN_DIR/.inflight/plant-N``) until the plant's part is written: a
+    validation interrupted in the middle of a plant resumes it from there (each method is seeded
+    by the plant alone, so a method's result does not depend on the ones run before it)."""
+
+    def __init__(self, directory: str, beat: _Experiments):
+        self.dir, self.beat, self.k = (Path(directory) if directory else None), beat, 0
+
+    def __call__(self, compute: Callable[[ExperimentLog], pd.DataFrame]) -> pd.DataFrame:
+        k, self.k = self.k, self.k + 1
+        if self.dir is None:
+            return compute(ExperimentLog(None))
+        part = self.dir / f"method-{k:02d}.parquet"
+        if part.is_file():
+            frame = pd.read_parquet(part)
+            self.beat.finished(int(frame["eval"].max()) + 1 if len(frame) else 0)
+            return frame
+        log = ExperimentLog(self.dir / f"method-{k:02d}.jsonl")
+        frame = compute(log)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            tmp = temp_file(self.dir, part.name)
+            frame.to_parquet(tmp, index=False)
+            os.replace(tmp, part)
+            log.discard()
+        except OSError:
+            self.dir = None  # a worker that cannot reach the run directory keeps nothing in flight
+        return frame
+
+
+def _latent_search(how: str, emb: Any, family: Family, theta: np.ndarray, settings: ValidationSettings, seed: int,
+                   label: str, beat: _Experiments, log: ExperimentLog) -> pd.DataFrame:
+    """An extra model's latent space searched by an optimiser of x (``how``), as history rows in x and z."""
+    budget = settings.floor_budget if how == "floor" else settings.budget
+    latent = LatentFamily(family, emb)
+    frame = _run(lambda: _optimizer("de" if how == "floor" else how, latent.x_space, seed), latent, theta, budget,
+                 seed, label, beat, log)
+    Z = frame[[c for c in frame.columns if c.startswith("x.")]].to_numpy(float)
+    X = emb.decode(Z)
+    frame = frame.drop(columns=[c for c in frame.columns if c.startswith("x.")])
+    for j, z in enumerate(Z.T):
+        frame[f"z.{j}"] = z
+    for j, n in enumerate(family.x_space.names):
+        frame[f"x.{n}"] = X[:, j]
+    return frame
+
+
 def planned_experiments(settings: ValidationSettings, stored: int) -> int:
     """Experiments one plant runs over the reference, the methods and the extra searches, when
     none stops early; ``stored`` is the number of training plants' stored optima."""
@@ -419,11 +461,12 @@ def planned_experiments(settings: ValidationSettings, stored: int) -> int:
     return total
 
 
-def _run(opt: Any, family: Family, theta: np.ndarray, budget: int, seed: int, label: str,
-         beat: _Experiments | None = None) -> pd.DataFrame:
-    """One method on one plant through the evaluation driver, as history rows."""
+def _run(build: Callable[[], Any], family: Family, theta: np.ndarray, budget: int, seed: int, label: str,
+         beat: _Experiments | None = None, log: ExperimentLog | None = None) -> pd.DataFrame:
+    """One method (the optimiser ``build()`` returns) on one plant through the evaluation driver,
+    as history rows; resumed from and recorded in ``log``."""
     t0 = time.perf_counter()
-    result = drive(opt, family, theta, budget, seed=seed, progress=beat)
+    result = (ExperimentLog(None) if log is None else log).drive(build, family, theta, budget, seed=seed, progress=beat)
     if beat:
         beat.finished(len(result.F))
     frame = history_frame(result, family.x_space.names, label)
@@ -565,7 +608,8 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
     live = store.progress_dir()
     tasks = [
         {"plant": i, "theta": thetas[i].tolist(), "spec": spec, "settings": settings.to_dict(), "model_dir": str(model_dir),
-         "dataset_dir": None if dataset_dir is None else str(dataset_dir), "progress_file": str(live / f"plant-{i}")}
+         "dataset_dir": None if dataset_dir is None else str(dataset_dir), "progress_file": str(live / f"plant-{i}"),
+         "inflight_dir": str(out / INFLIGHT / f"plant-{i:05d}")}
         for i in todo
     ]
     # Progress counts experiments (a plant of a cart-pole validation runs for minutes): finished
@@ -598,6 +642,7 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
         store.write_part(plant, frame, f"plant-{plant:05d}.parquet")
         store.append({"event": "plant", "instance": plant, "rows": int(len(frame)),
                       "failed_evaluations": int((~frame["ok"].astype(bool)).sum())})
+        shutil.rmtree(task["inflight_dir"], ignore_errors=True)
         done += 1
         report()
     if crashed:

@@ -128,3 +128,54 @@ def test_a_factory_objects_evaluate_may_leave_out_the_seed_and_a_wrong_one_is_re
     with pytest.raises(ConfigError, match=r"OneArgument.evaluate must take \(x, theta\) or \(x, theta, seed\); "
                                           r"it takes \(x\)"):
         DeclaredFamily(OneArgument())
+
+
+class Counting(Flaky):
+    calls = 0
+
+    def evaluate(self, x, theta, seed=0):
+        self.calls += 1
+        return super().evaluate(x, theta, seed)
+
+
+def _glis(seed=3):
+    return lambda: make_optimizer("glis", [-1.0], [1.0], seed=seed, n_initial=3)
+
+
+def test_an_experiment_log_resumes_a_search_and_keeps_only_its_valid_prefix(tmp_path):
+    from calib.history import ExperimentLog
+
+    fam, theta = Flaky(), np.array([0.5])
+    whole = drive(_glis()(), fam, theta, 10)
+    path = tmp_path / "log.jsonl"
+    ExperimentLog(path).drive(_glis(), fam, theta, 6)
+    lines = path.read_text().splitlines()
+    assert len(lines) == 6 and (~whole.ok[:6]).any()  # failures are logged too
+    # A kill during a write tears the last line; corruption after it is not trusted either.
+    path.write_text("\n".join(lines[:4]) + "\n" + lines[4][:20] + "\n" + lines[5] + "\n")
+    log = ExperimentLog(path)
+    assert len(log) == 4 and len(path.read_text().splitlines()) == 4
+    counting = Counting()
+    resumed = log.drive(_glis(), counting, theta, 10)
+    assert counting.calls == 6 and len(path.read_text().splitlines()) == 10
+    np.testing.assert_array_equal(resumed.X, whole.X)
+    np.testing.assert_array_equal(resumed.F, whole.F)
+    assert list(resumed.reasons) == list(whole.reasons)
+
+
+def test_a_log_of_another_search_is_discarded_and_a_driven_optimiser_keeps_none(tmp_path):
+    from calib.history import ExperimentLog
+
+    fam, theta = Flaky(), np.array([0.5])
+    path = tmp_path / "log.jsonl"
+    ExperimentLog(path).drive(_glis(seed=1), fam, theta, 5)
+    other = ExperimentLog(path).drive(_glis(seed=2), fam, theta, 7)  # seed 2 asks other points
+    np.testing.assert_array_equal(other.X, drive(_glis(seed=2)(), fam, theta, 7).X)
+    assert len(path.read_text().splitlines()) == 7  # rewritten by the search that ran
+    driven = tmp_path / "driven.jsonl"
+    ExperimentLog(driven).drive(lambda: make_optimizer("de", [-1.0], [1.0], seed=0), fam, theta, 20)
+    assert not driven.exists()
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    unreachable = ExperimentLog(blocked / "log.jsonl").drive(_glis(), fam, theta, 4)  # runs without a log
+    assert len(unreachable.F) == 4

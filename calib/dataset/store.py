@@ -7,11 +7,14 @@ Layout::
     RUN_DIR/parts/plant-000042.parquet   rows of one finished plant
     RUN_DIR/parts/transfer-000042.parquet   its transferred experiments (calib.dataset.transfer)
     RUN_DIR/journal.jsonl        one line per finished plant (and per session)
+    RUN_DIR/.inflight/           the experiments of plants in flight (calib.history.ExperimentLog),
+                                 removed as each plant's part is written
 
 A part is written to a temporary file and renamed into place, so it is visible only when
 complete; the journal line is appended (and fsynced) after the rename. A plant counts as
-finished only when it has both, so a kill at any moment loses at most the plants in flight,
-which a re-run redoes (with the same seeds, hence the same rows).
+finished only when it has both. A kill at any moment leaves the plants in flight unfinished;
+a re-run redoes them with the same seeds, replaying the experiments their logs hold, so it
+loses at most the experiment each was running and gives the same rows.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ JOURNAL = "journal.jsonl"
 LOCK = DirLock.NAME
 PLAN = "plan.parquet"
 PARTS = "parts"
+INFLIGHT = ".inflight"
 
 COMPARED = ("problem", "plan", "settings", "seeds")
 """Manifest sections that must match for a run directory to be resumed."""

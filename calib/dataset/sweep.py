@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping
 
 from calib.dataset.executors import Crash, make_executor
 from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan
-from calib.dataset.store import RunStore
+from calib.dataset.store import INFLIGHT, RunStore
 from calib.dataset.task import PlantResult, PlantTask, failed_plant_rows
 from calib.optim.registry import OPTIMIZERS
 from calib.errors import ConfigError
@@ -201,7 +201,8 @@ def run_sweep(
         tasks = [
             PlantTask(int(i), tuple(float(v) for v in theta), spec, settings.optimizer, int(settings.budget),
                       settings.keep, int(settings.keep_failures), settings.decimals, int(seed),
-                      dict(settings.optimizer_options), str(live / f"plant-{int(i)}"))
+                      dict(settings.optimizer_options), str(live / f"plant-{int(i)}"),
+                      str(store.run_dir / INFLIGHT / f"plant-{int(i):06d}.jsonl"))
             for i, theta in zip(sweep_plan.instances, sweep_plan.theta)
             if int(i) not in finished
         ]
@@ -251,6 +252,7 @@ def run_sweep(
                     outcome = PlantResult(task.instance, failed_plant_rows(family, task, outcome.reason), "failed",
                                           outcome.reason, failure_reasons={outcome.reason: 1})
                 store.record_plant(outcome, attempts)
+                Path(task.log_file).unlink(missing_ok=True)  # the part holds the plant now
                 state.done += 1
                 state.evaluations += outcome.evaluations
                 failed_evaluations += outcome.failed_evaluations  # as `dataset info` counts them

@@ -23,7 +23,7 @@ from collections import Counter
 from calib.dataset.plan import plant_seeds
 from calib.dataset.select import distinct_best, distinct_in_order
 from calib.errors import CONFIGURATION
-from calib.history import drive
+from calib.history import ExperimentLog
 from calib.optim.base import OptimResult
 
 
@@ -53,6 +53,9 @@ class PlantTask:
     """Extra settings passed to the optimiser."""
     progress_file: str = ""
     """Where the worker writes how many experiments it has run (live progress only; optional)."""
+    log_file: str = ""
+    """Where the worker logs each experiment as it ends, and from which a rerun resumes the
+    plant (:class:`calib.history.ExperimentLog`; optional)."""
 
 
 @dataclass
@@ -84,17 +87,25 @@ def run_plant(task: PlantTask) -> PlantResult:
     family = cached_family(task.family)
     opt_seed, eval_seed = plant_seeds(task.sweep_seed, task.instance)
     space = family.x_space
-    optimizer = make_optimizer(task.optimizer, space.lower, space.upper, opt_seed, **dict(task.optimizer_options))
+    built = []
+
+    def build():
+        built.append(make_optimizer(task.optimizer, space.lower, space.upper, opt_seed, **dict(task.optimizer_options)))
+        return built[-1]
+
     heartbeat = Heartbeat(task.progress_file)
     heartbeat(0)  # the plant is in flight from now on (a killed session's journal names it)
     try:
-        result = drive(optimizer, family, task.theta, task.budget, seed=eval_seed, progress=heartbeat)
+        result = ExperimentLog(task.log_file).drive(build, family, task.theta, task.budget, seed=eval_seed,
+                                                    progress=heartbeat)
         status, reason = "ok", ""
     except CONFIGURATION:
         raise  # the family cannot run at all: stop the sweep with its message
     except Exception as exc:  # noqa: BLE001 - the optimiser itself broke: the plant fails, loudly
+        if not built:
+            raise
         # The experiments it ran before are kept (ranked first), the failure row comes last.
-        result = optimizer.result()
+        result = built[-1].result()
         status = "failed"
         reason = f"plant raised {type(exc).__name__}: {exc}\n" + traceback.format_exc(limit=-3)
     rows = plant_rows(family, task, result)

@@ -37,7 +37,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from calib.errors import CONFIGURATION, TRANSIENT, ConfigError, DataError
+from calib.errors import CONFIGURATION, TRANSIENT, ConfigError, ReplayMismatch
 from calib.settings import settings_dict
 
 FAILURE_MARGIN = 0.1
@@ -124,7 +124,7 @@ def _replayed(x: np.ndarray, recorded: tuple[np.ndarray, Outcome], i: int) -> Ou
     """The recorded outcome of experiment ``i`` in place of running asked ``x``: the point must be
     the recorded one exactly, the rule an external session's replay follows (calib.session)."""
     if not np.array_equal(np.asarray(recorded[0], dtype=float), x):
-        raise DataError(f"experiment {i} of the record was run at another point than the optimiser asks for now; "
+        raise ReplayMismatch(f"experiment {i} of the record was run at another point than the optimiser asks for now; "
                         "the record belongs to another search (another model, settings or calib version)")
     return recorded[1]
 

@@ -1,0 +1,182 @@
+"""A sweep or a validation interrupted in the middle of a plant loses at most the experiment it
+was running: the same call replays the plant's log of experiments and gives the same rows."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from calib.dataset import SweepSettings, load_dataset, run_sweep
+from calib.dataset.store import INFLIGHT, RunStore
+from calib.validate import ValidationSettings, validate
+
+HERE = Path(__file__).parent
+SWEEP = SweepSettings(optimizer="glis", budget=12, keep=4)
+VALIDATION = ValidationSettings(plants=2, seed=1000, budget=8, glis_budget=8, reference="de", reference_budget=30,
+                                methods=("meta-glis", "glis"), n_initial=3, require_bound=False)
+PER_PLANT = 30 + 8 + 8
+"""Experiments of one validation plant: DE reference (driven), Meta-GLIS, GLIS in x."""
+SAME = ["plant", "method", "eval", "f", "ok", "reason", "best_so_far"]
+
+
+@pytest.fixture
+def family(tmp_path, monkeypatch):
+    """``spec(name)``: the interrupting family logging its experiments in ``tmp_path/logs/name``."""
+    monkeypatch.syspath_prepend(str(HERE))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]))
+
+    def spec(name: str, delay: float = 0.0) -> dict:
+        (tmp_path / "logs" / name).mkdir(parents=True, exist_ok=True)
+        return {"name": "interrupting_family:make",
+                "options": {"log_dir": str(tmp_path / "logs" / name), "delay": delay, "isolate": False}}
+
+    return spec
+
+
+def _calls(spec: dict) -> int:
+    from interrupting_family import calls
+
+    return calls(spec["options"]["log_dir"])
+
+
+def _stop_at(spec: dict, n: int) -> None:
+    (Path(spec["options"]["log_dir"]) / "stop_at").write_text(str(n))
+
+
+def test_a_sweep_interrupted_mid_plant_resumes_it_and_gives_the_uninterrupted_dataset(family, tmp_path):
+    whole = family("whole")
+    run_sweep(whole, tmp_path / "whole", n=3, seed=0, workers=1, settings=SWEEP)
+    assert not (tmp_path / "whole" / INFLIGHT).exists() or not any((tmp_path / "whole" / INFLIGHT).iterdir())
+
+    cut = family("cut")
+    _stop_at(cut, 12 + 5)  # plant 0 finishes, plant 1 is interrupted after 5 experiments
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
+    assert list(RunStore(tmp_path / "cut").finished()) == [0]
+    log = tmp_path / "cut" / INFLIGHT / "plant-000001.jsonl"
+    assert len(log.read_text().splitlines()) == 5
+    before = _calls(cut)
+    run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
+    assert _calls(cut) - before == 3 * 12 - 12 - 5  # the 5 logged experiments are not run again
+    assert not log.exists()  # the plant's part holds them now
+    a, b = load_dataset(tmp_path / "whole"), load_dataset(tmp_path / "cut")
+    assert (~a["ok"].astype(bool)).any()  # crashed experiments are replayed as failures
+    pd.testing.assert_frame_equal(a.drop(columns=[c for c in a if "seconds" in c]),
+                                  b.drop(columns=[c for c in b if "seconds" in c]))
+
+
+def _model(spec: dict, out: Path) -> Path:
+    from calib.embed.fit import train_model
+
+    run_sweep(spec, out / "data", n=6, seed=0, workers=1, settings=SWEEP)
+    train_model(out / "data", out / "model", kind="pca", settings={"latent_dim": 1})
+    return out / "model"
+
+
+@pytest.fixture
+def model(family, tmp_path):
+    return _model(family("train"), tmp_path)
+
+
+def test_a_validation_interrupted_mid_plant_keeps_its_finished_methods_and_experiments(family, model, tmp_path):
+    whole = family("whole")
+    validate(model, tmp_path / "whole", VALIDATION, problem=whole, workers=1)
+    assert _calls(whole) == 2 * PER_PLANT
+
+    cut = family("cut")
+    _stop_at(cut, PER_PLANT + 30 + 8 + 3)  # plant 1: the reference and Meta-GLIS done, GLIS after 3
+    with pytest.raises(KeyboardInterrupt):
+        validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    inflight = tmp_path / "cut" / INFLIGHT / "plant-00001"
+    assert sorted(p.name for p in inflight.iterdir()) == ["method-00.parquet", "method-01.parquet", "method-02.jsonl"]
+    assert [json.loads(line)["ok"] for line in (inflight / "method-02.jsonl").read_text().splitlines()].count(True) <= 3
+    assert len((inflight / "method-02.jsonl").read_text().splitlines()) == 3
+    before = _calls(cut)
+    validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    assert _calls(cut) - before == 8 - 3  # only the rest of GLIS in x runs again
+    assert not inflight.exists()
+    a = pd.read_parquet(tmp_path / "whole" / "history.parquet")
+    b = pd.read_parquet(tmp_path / "cut" / "history.parquet")
+    assert set(a["method"]) == {"de", "meta-glis", "glis"}
+    pd.testing.assert_frame_equal(a[SAME], b[SAME])
+    x = [c for c in a if c.startswith("x.")]
+    pd.testing.assert_frame_equal(a[x], b[x])
+
+
+def test_a_driven_reference_interrupted_mid_run_is_run_again_from_its_start(family, model, tmp_path):
+    cut = family("cut")
+    _stop_at(cut, 12)  # inside plant 0's DE reference: a driven optimiser cannot replay, so it keeps no log
+    with pytest.raises(KeyboardInterrupt):
+        validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    inflight = tmp_path / "cut" / INFLIGHT / "plant-00000"
+    assert not inflight.exists() or not list(inflight.iterdir())
+    before = _calls(cut)
+    validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    assert _calls(cut) - before == 2 * PER_PLANT
+
+
+def _group(pgid: int) -> list[int]:
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(pid))
+    return out
+
+
+@pytest.mark.timeout(180)
+def test_kill_9_of_a_validation_on_two_workers_keeps_the_experiments_its_workers_logged(family, tmp_path):
+    """The whole process group (driver, fork server, workers) killed while both plants are in
+    flight: the rerun replays what the workers logged and ends with the uninterrupted results."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    spec = family("slow", delay=0.05)
+    model = _model(spec, tmp_path)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "calib", "validate", str(model), "-o", str(out), "-m", "2", "--seed", "1000",
+           "--budget", "8", "--glis-budget", "8", "--reference", "glis", "--reference-budget", "8",
+           "--method", "stored", "--n-initial", "3", "--no-bound", "--workers", "2"]
+    before = _calls(spec)
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    logged = {}
+    while time.monotonic() < deadline and proc.poll() is None:
+        logged = {p.parent.name: len(p.read_text().splitlines()) for p in (out / INFLIGHT).glob("plant-*/method-*")
+                  if p.suffix == ".jsonl"} if (out / INFLIGHT).is_dir() else {}
+        if len(logged) == 2 and min(logged.values()) >= 2:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.communicate()[1].decode()[-2000:]
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 15
+    while _group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert len(logged) == 2 and min(logged.values()) >= 2, f"could not interrupt both plants in flight: {logged}"
+    assert not list((out / "parts").glob("plant-*.parquet"))
+    killed_run = _calls(spec) - before
+    kept = sum(len(pd.read_parquet(p)) for p in (out / INFLIGHT).glob("*/method-*.parquet"))
+    for log in (out / INFLIGHT).glob("*/method-*.jsonl"):
+        kept += sum(1 for line in log.read_bytes().splitlines(keepends=True) if line.endswith(b"\n"))
+    assert 4 <= kept and killed_run - kept <= 2  # at most the experiment each worker was running is lost
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    rerun = _calls(spec) - before - killed_run
+    ref = tmp_path / "in-process"
+    validate(model, ref, ValidationSettings(plants=2, seed=1000, budget=8, glis_budget=8, reference="glis",
+                                            reference_budget=8, methods=("meta-glis", "stored"), n_initial=3,
+                                            require_bound=False), workers=1)
+    whole = _calls(spec) - before - killed_run - rerun
+    assert rerun == whole - kept  # every kept experiment is replayed, none run twice
+    a, b = pd.read_parquet(ref / "history.parquet"), pd.read_parquet(out / "history.parquet")
+    pd.testing.assert_frame_equal(a[SAME], b[SAME])
