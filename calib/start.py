@@ -36,6 +36,7 @@ import numpy as np
 from calib.calibrate import START_FILE, fit_digest
 from calib.errors import ConfigError
 from calib.manifest import write_json
+from calib.space import fingerprint
 
 CANDIDATES = ("stored+local", "latent")
 """The starts :func:`choose_start` decides between (``MetaGLISSettings.stages``)."""
@@ -168,7 +169,7 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
                 return k + 1
         return None
 
-    todo = [t for t in tasks if t["plant"] not in rows]
+    todo = [{**t, "log": str(_log_stem(parts, t, fit))} for t in tasks if t["plant"] not in rows]
     if todo and decided() is None:
         for task, out in run_tasks(todo, run_selection_plant, lambda t: int(t["plant"]), workers=workers):
             done += per_plant
@@ -176,6 +177,8 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
             if not isinstance(out, Crash):
                 rows[int(task["plant"])] = out
                 write_json(parts / f"plant-{int(task['plant'])}.json", {"task": _part_key(task, fit), "best": out})
+            for log in Path(task["log"]).parent.glob(f"{Path(task['log']).name}-*.jsonl"):
+                log.unlink(missing_ok=True)  # the part holds the plant now (or it crashed: start it afresh)
             if decided() is not None:
                 total = done  # the plants left could not change the choice: leaving stops their workers
                 break
@@ -198,8 +201,14 @@ def choose_start(model_dir: str | Path, dataset_dir: str | Path, spec: Mapping[s
 def _part_key(task: Mapping[str, Any], fit: str) -> dict[str, Any]:
     # Everything the plant's result depends on: a part of another fit, dataset, theta draw or
     # settings is not reused.
-    key = {k: v for k, v in task.items() if k != "model_dir"}
+    key = {k: v for k, v in task.items() if k not in ("model_dir", "log")}
     return json.loads(json.dumps({**key, "fit": fit}, sort_keys=True, default=str))
+
+
+def _log_stem(parts: Path, task: Mapping[str, Any], fit: str) -> Path:
+    """Where a selection plant in flight logs each candidate's experiments (``STEM-CANDIDATE.jsonl``),
+    named by the plant's key so that a log of another fit or settings is never replayed."""
+    return parts / ".inflight" / f"plant-{int(task['plant'])}-{fingerprint(_part_key(task, fit))[:16]}"
 
 
 def _kept_part(parts: Path, task: Mapping[str, Any], fit: str) -> dict[str, list[float]] | None:
@@ -216,7 +225,7 @@ def run_selection_plant(task: Mapping[str, Any]) -> dict[str, list[float]]:
     from calib.calibrate import MetaGLISSettings, meta_glis
     from calib.dataset.plan import plant_seeds
     from calib.embed import load_embedding
-    from calib.history import drive
+    from calib.history import ExperimentLog
     from calib.problems import cached_family
     from calib.stored import load_stored
 
@@ -228,8 +237,9 @@ def run_selection_plant(task: Mapping[str, Any]) -> dict[str, list[float]]:
     base = replace(MetaGLISSettings(**task["settings"]), seed=seed)
     out = {}
     for stages in CANDIDATES:
-        result = drive(meta_glis(embedding, replace(base, stages=stages), stored, theta), family, theta,
-                       base.budget, seed=seed)
+        log = ExperimentLog(f"{task['log']}-{stages}.jsonl" if task.get("log") else None)
+        result = log.drive(lambda: meta_glis(embedding, replace(base, stages=stages), stored, theta), family, theta,
+                           base.budget, seed=seed)
         best = np.asarray(result.best_so_far, dtype=float)
         out[stages] = [float(best[min(b, len(best)) - 1]) if len(best) else float("inf") for b in task["checkpoints"]]
     return out

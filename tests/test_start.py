@@ -304,3 +304,38 @@ def test_the_evidence_does_not_depend_on_the_order_plants_finished_in(tmp_path):
     again = choose_model_start(other, plants=6, workers=1, progress=lambda d, t: counted.append((d, t)))
     assert counted == [(240, 240), (240, 240)]  # every plant came from its part; none ran
     assert again.to_dict() == first.to_dict()
+
+
+def test_a_selection_plant_interrupted_mid_run_replays_its_logged_experiments(tmp_path):
+    """A Ctrl-C inside the first selection plant: its experiments so far are logged and the
+    rerun replays them (a cart-pole selection plant runs for minutes)."""
+    import shutil
+
+    from calib.pipeline import choose_model_start
+    from calib.problems.rosenbrock import RosenbrockFamily
+    from calib.start import START_PARTS
+
+    model = _model(tmp_path, "mid", 1500, start_plants=0)
+    fresh = tmp_path / "fresh"
+    shutil.copytree(model, fresh)
+    expected = choose_model_start(fresh, plants=2, workers=1)
+    calls = []
+    real = RosenbrockFamily.evaluate
+
+    def counted(self, x, theta, seed=0):
+        if len(calls) == 27:  # the first candidate's 20 and 7 of the second's
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real(self, x, theta, seed)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(RosenbrockFamily, "evaluate", counted)
+        with pytest.raises(KeyboardInterrupt):
+            choose_model_start(model, plants=2, workers=1)
+        logs = {p.stem.rsplit("-", 1)[1]: len(p.read_text().splitlines())
+                for p in (model / START_PARTS / ".inflight").glob("plant-0-*.jsonl")}
+        assert logs == {CANDIDATES[0]: 20, CANDIDATES[1]: 7}
+        calls.clear()
+        again = choose_model_start(model, plants=2, workers=1)
+    assert len(calls) == 2 * 20 * again.plants - 27  # the 27 logged experiments are not run again
+    assert again.to_dict() == expected.to_dict()
