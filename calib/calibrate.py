@@ -240,21 +240,33 @@ def guarantee_lines(model_dir: str | Path, settings: MetaGLISSettings) -> list[s
         diff = ", ".join(min((differing(e) for e in every), key=len))
         return [f"no guarantee: the validations of this model do not cover these settings (the nearest was "
                 f"validated with {diff})"]
-    lines = []
-    for entry in matching[:1]:
-        for name, bound in sorted(entry.get("bounds", {}).items()):
-            if bound is None:
-                from calib.bounds import minimum_validation_size
+    # The latest validation with a bound gives the guarantee; a later small one (--no-bound, a
+    # few plants to compare methods) does not hide it.
+    bounded = [e for e in matching if any(b is not None for b in (e.get("bounds") or {}).values())]
+    tried = [e for e in matching if e.get("bounds")]
+    if not tried:
+        from calib.bounds import minimum_validation_size
 
-                need = minimum_validation_size(entry["alpha"], entry["delta"])
-                lines.append(f"{name}: validated on {entry['m']} plants in {entry['validation']}, too few "
-                             f"for a bound at alpha {entry['alpha']}, delta {entry['delta']}: it needs m >= {need} "
-                             f"(calib validate MODEL_DIR -m {need})")
-            else:
-                lines.append(
-                    f"guarantee ({entry['validation']}): with confidence {1 - entry['delta']:.0%}, on a fraction "
-                    f"{1 - entry['alpha']:.0%} of plants {name.split(' vs ')[0]} is within Psi <= {bound:.4g} of "
-                    f"{name.split(' vs ')[1]}")
+        need = minimum_validation_size(0.1, 0.05)
+        return [f"no guarantee: the validations covering these settings ({matching[0].get('validation', '?')}) "
+                f"compared methods without Meta-GLIS's bound (calib validate MODEL_DIR -m {need} gives it)"]
+    entry = (bounded or tried)[0]
+    lines = []
+    for name, bound in sorted(entry["bounds"].items()):
+        if bound is None:
+            if bounded:
+                continue
+            from calib.bounds import minimum_validation_size
+
+            need = minimum_validation_size(entry["alpha"], entry["delta"])
+            lines.append(f"{name}: validated on {entry['m']} plants in {entry['validation']}, too few "
+                         f"for a bound at alpha {entry['alpha']}, delta {entry['delta']}: it needs m >= {need} "
+                         f"(calib validate MODEL_DIR -m {need})")
+        else:
+            lines.append(
+                f"guarantee ({entry['validation']}): with confidence {1 - entry['delta']:.0%}, on a fraction "
+                f"{1 - entry['alpha']:.0%} of plants {name.split(' vs ')[0]} is within Psi <= {bound:.4g} of "
+                f"{name.split(' vs ')[1]}")
     return lines
 
 

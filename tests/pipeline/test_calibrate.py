@@ -131,8 +131,33 @@ def test_without_a_covering_validation_the_nearest_one_says_what_differs(tmp_pat
     (tmp_path / VALIDATIONS).write_text("".join(json.dumps({"covers": c}) + "\n" for c in (near, far)))
     line, = guarantee_lines(tmp_path, mine)
     assert line.endswith("(the nearest was validated with budget=20)"), line
-    (tmp_path / VALIDATIONS).write_text(json.dumps({"covers": covered(mine), "bounds": {}, "m": 5}) + "\n")
-    assert guarantee_lines(tmp_path, mine) == []
+    # A covering validation that compared methods without Meta-GLIS has no bound: said, not silent.
+    (tmp_path / VALIDATIONS).write_text(json.dumps({"covers": covered(mine), "bounds": {}, "m": 5,
+                                                    "validation": "runs/cmp"}) + "\n")
+    line, = guarantee_lines(tmp_path, mine)
+    assert line.startswith("no guarantee: the validations covering these settings (runs/cmp) compared methods "
+                           "without Meta-GLIS's bound (calib validate MODEL_DIR -m 185"), line
+
+
+def test_a_later_small_validation_does_not_hide_the_guarantee_of_a_larger_one(tmp_path):
+    import json
+
+    from calib.calibrate import VALIDATIONS, covered, guarantee_lines
+
+    mine = MetaGLISSettings(budget=30)
+    name = "meta-glis vs glis"
+
+    def entry(where, m, bound):
+        return {"covers": covered(mine), "bounds": {name: bound}, "m": m, "alpha": 0.1, "delta": 0.05,
+                "validation": where}
+
+    big, small = entry("runs/val-200", 200, 0.0123), entry("runs/val-8", 8, None)
+    (tmp_path / VALIDATIONS).write_text(json.dumps(big) + "\n" + json.dumps(small) + "\n")
+    line, = guarantee_lines(tmp_path, mine)
+    assert line.startswith("guarantee (runs/val-200): with confidence 95%") and "Psi <= 0.0123 of glis" in line
+    (tmp_path / VALIDATIONS).write_text(json.dumps(small) + "\n")
+    line, = guarantee_lines(tmp_path, mine)
+    assert line.startswith(f"{name}: validated on 8 plants in runs/val-8, too few for a bound") and "m >= " in line
 
 
 def test_a_theta_vector_of_the_wrong_length_names_the_familys_theta():
