@@ -93,27 +93,32 @@ class ExperimentLog:
     the same command replays the log through :func:`drive` and goes on.
 
     Lines are flushed to the operating system, not fsynced: a killed process, an interrupt or a
-    dead worker keeps them; after a machine crash the log's valid prefix is kept. The run
-    directory's manifest already holds the run's inputs, so the log needs no header; a log the
-    search does not reproduce is discarded (:meth:`drive`). Writing is best effort, as the live
-    progress files are: a worker that cannot reach the run directory runs without a log.
+    dead worker keeps them; after a machine crash the log's valid prefix is kept. The first line
+    is the search's ``key`` (everything its experiments depend on: plant, seeds, settings); a log
+    under another key, or one the search does not reproduce (:meth:`drive`), is discarded, never
+    replayed. Writing is best effort, as the live progress files are: a worker that cannot reach
+    the run directory runs without a log.
     """
 
-    def __init__(self, path: str | os.PathLike | None):
+    def __init__(self, path: str | os.PathLike | None, key: Mapping[str, Any] | None = None):
         self.path = Path(path) if path else None
+        self.key = json.loads(json.dumps(dict(key or {}), sort_keys=True, default=str))
         self._entries: list[dict[str, Any]] = []
         if self.path is None or not self.path.is_file():
             return
-        good = 0
+        good, lines = 0, []
         with open(self.path, "rb") as fh:
             for line in fh:
                 try:
                     if not line.endswith(b"\n"):
                         raise ValueError("torn")
-                    self._entries.append(json.loads(line))
+                    lines.append(json.loads(line))
                 except ValueError:
                     break  # a torn or corrupt line: the log is its prefix before it
                 good += len(line)
+        if not lines or lines[0] != {"log": self.key}:
+            good, lines = 0, []  # another search's log (or none yet): start afresh
+        self._entries = lines[1:]
         if good != self.path.stat().st_size:
             self._truncate(good)
 
@@ -136,6 +141,8 @@ class ExperimentLog:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "ab") as fh:
+                if fh.tell() == 0:
+                    fh.write(json.dumps({"log": self.key}, sort_keys=True).encode() + b"\n")
                 fh.write(json.dumps(outcome_entry(x, outcome), sort_keys=True).encode() + b"\n")
         except OSError:
             self.path = None  # unreachable from this worker: the run goes on without a log

@@ -237,7 +237,8 @@ def run_selection_plant(task: Mapping[str, Any]) -> dict[str, list[float]]:
     base = replace(MetaGLISSettings(**task["settings"]), seed=seed)
     out = {}
     for stages in CANDIDATES:
-        log = ExperimentLog(f"{task['log']}-{stages}.jsonl" if task.get("log") else None)
+        log = ExperimentLog(f"{task['log']}-{stages}.jsonl" if task.get("log") else None,
+                            {"log": Path(task.get("log", "")).name, "stages": stages})
         result = log.drive(lambda: meta_glis(embedding, replace(base, stages=stages), stored, theta), family, theta,
                            base.budget, seed=seed)
         best = np.asarray(result.best_so_far, dtype=float)

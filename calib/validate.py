@@ -399,7 +399,7 @@ class _Experiments:
 
 class _FinishedMethods:
     """The methods a validation plant has finished, and the experiments of the one it is running,
-    kept in ``inflight_dir`` (``RUN_DIR/.inflight/plant-N``) until the plant's part is written: a
+    kept in ``inflight_dir`` (``RUN_DIR/.inflight/plant-N-KEY``) until the plant's part is written: a
     validation interrupted in the middle of a plant resumes it from there (each method is seeded
     by the plant alone, so a method's result does not depend on the ones run before it)."""
 
@@ -415,7 +415,7 @@ class _FinishedMethods:
             frame = pd.read_parquet(part)
             self.beat.finished(int(frame["eval"].max()) + 1 if len(frame) else 0)
             return frame
-        log = ExperimentLog(self.dir / f"method-{k:02d}.jsonl")
+        log = ExperimentLog(self.dir / f"method-{k:02d}.jsonl", {"inflight": self.dir.name, "method": k})
         frame = compute(log)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
@@ -605,11 +605,17 @@ def _validate(store, model_dir, settings, problem, dataset_dir, workers, schedul
     plants.to_parquet(out / "plants.parquet", index=False)
 
     todo = [i for i in range(settings.plants) if not (parts / f"plant-{i:05d}.parquet").is_file()]
+    # A plant's methods in flight are kept under the validation's key and the model's files: the
+    # directory of another validation (a worker's own disk, say) is never taken for this one.
+    inflight = fingerprint({"validation": key, "model_sha256": model_sha})
+    for stale in (out / INFLIGHT).glob("plant-*"):
+        if not stale.name.endswith(f"-{inflight}"):
+            shutil.rmtree(stale, ignore_errors=True)
     live = store.progress_dir()
     tasks = [
         {"plant": i, "theta": thetas[i].tolist(), "spec": spec, "settings": settings.to_dict(), "model_dir": str(model_dir),
          "dataset_dir": None if dataset_dir is None else str(dataset_dir), "progress_file": str(live / f"plant-{i}"),
-         "inflight_dir": str(out / INFLIGHT / f"plant-{i:05d}")}
+         "inflight_dir": str(out / INFLIGHT / f"plant-{i:05d}-{inflight}")}
         for i in todo
     ]
     # Progress counts experiments (a plant of a cart-pole validation runs for minutes): finished

@@ -150,14 +150,16 @@ def test_an_experiment_log_resumes_a_search_and_keeps_only_its_valid_prefix(tmp_
     path = tmp_path / "log.jsonl"
     ExperimentLog(path).drive(_glis(), fam, theta, 6)
     lines = path.read_text().splitlines()
-    assert len(lines) == 6 and (~whole.ok[:6]).any()  # failures are logged too
+    assert len(lines) == 1 + 6 and (~whole.ok[:6]).any()  # the key, then every experiment, failures too
     # A kill during a write tears the last line; corruption after it is not trusted either.
-    path.write_text("\n".join(lines[:4]) + "\n" + lines[4][:20] + "\n" + lines[5] + "\n")
+    path.write_text("\n".join(lines[:5]) + "\n" + lines[5][:20] + "\n" + lines[6] + "\n")
+    assert len(ExperimentLog(path, {"plant": 1})) == 0  # another search's key: never replayed
+    path.write_text("\n".join(lines[:5]) + "\n" + lines[5][:20] + "\n" + lines[6] + "\n")
     log = ExperimentLog(path)
-    assert len(log) == 4 and len(path.read_text().splitlines()) == 4
+    assert len(log) == 4 and len(path.read_text().splitlines()) == 5
     counting = Counting()
     resumed = log.drive(_glis(), counting, theta, 10)
-    assert counting.calls == 6 and len(path.read_text().splitlines()) == 10
+    assert counting.calls == 6 and len(path.read_text().splitlines()) == 11
     np.testing.assert_array_equal(resumed.X, whole.X)
     np.testing.assert_array_equal(resumed.F, whole.F)
     assert list(resumed.reasons) == list(whole.reasons)
@@ -171,7 +173,7 @@ def test_a_log_of_another_search_is_discarded_and_a_driven_optimiser_keeps_none(
     ExperimentLog(path).drive(_glis(seed=1), fam, theta, 5)
     other = ExperimentLog(path).drive(_glis(seed=2), fam, theta, 7)  # seed 2 asks other points
     np.testing.assert_array_equal(other.X, drive(_glis(seed=2)(), fam, theta, 7).X)
-    assert len(path.read_text().splitlines()) == 7  # rewritten by the search that ran
+    assert len(path.read_text().splitlines()) == 1 + 7  # rewritten by the search that ran
     driven = tmp_path / "driven.jsonl"
     ExperimentLog(driven).drive(lambda: make_optimizer("de", [-1.0], [1.0], seed=0), fam, theta, 20)
     assert not driven.exists()

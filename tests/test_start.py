@@ -332,7 +332,7 @@ def test_a_selection_plant_interrupted_mid_run_replays_its_logged_experiments(tm
         mp.setattr(RosenbrockFamily, "evaluate", counted)
         with pytest.raises(KeyboardInterrupt):
             choose_model_start(model, plants=2, workers=1)
-        logs = {p.stem.rsplit("-", 1)[1]: len(p.read_text().splitlines())
+        logs = {p.stem.rsplit("-", 1)[1]: len(p.read_text().splitlines()) - 1
                 for p in (model / START_PARTS / ".inflight").glob("plant-0-*.jsonl")}
         assert logs == {CANDIDATES[0]: 20, CANDIDATES[1]: 7}
         calls.clear()

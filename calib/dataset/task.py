@@ -13,7 +13,7 @@ import os
 import socket
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
@@ -96,8 +96,9 @@ def run_plant(task: PlantTask) -> PlantResult:
     heartbeat = Heartbeat(task.progress_file)
     heartbeat(0)  # the plant is in flight from now on (a killed session's journal names it)
     try:
-        result = ExperimentLog(task.log_file).drive(build, family, task.theta, task.budget, seed=eval_seed,
-                                                    progress=heartbeat)
+        key = {k: v for k, v in asdict(task).items() if k not in ("progress_file", "log_file")}
+        result = ExperimentLog(task.log_file, key).drive(build, family, task.theta, task.budget, seed=eval_seed,
+                                                         progress=heartbeat)
         status, reason = "ok", ""
     except CONFIGURATION:
         raise  # the family cannot run at all: stop the sweep with its message

@@ -58,7 +58,7 @@ def test_a_sweep_interrupted_mid_plant_resumes_it_and_gives_the_uninterrupted_da
         run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
     assert list(RunStore(tmp_path / "cut").finished()) == [0]
     log = tmp_path / "cut" / INFLIGHT / "plant-000001.jsonl"
-    assert len(log.read_text().splitlines()) == 5
+    assert len(log.read_text().splitlines()) == 1 + 5  # the search's key, then its experiments
     before = _calls(cut)
     run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
     assert _calls(cut) - before == 3 * 12 - 12 - 5  # the 5 logged experiments are not run again
@@ -91,10 +91,10 @@ def test_a_validation_interrupted_mid_plant_keeps_its_finished_methods_and_exper
     _stop_at(cut, PER_PLANT + 30 + 8 + 3)  # plant 1: the reference and Meta-GLIS done, GLIS after 3
     with pytest.raises(KeyboardInterrupt):
         validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
-    inflight = tmp_path / "cut" / INFLIGHT / "plant-00001"
+    inflight, = (tmp_path / "cut" / INFLIGHT).glob("plant-00001-*")
     assert sorted(p.name for p in inflight.iterdir()) == ["method-00.parquet", "method-01.parquet", "method-02.jsonl"]
-    assert [json.loads(line)["ok"] for line in (inflight / "method-02.jsonl").read_text().splitlines()].count(True) <= 3
-    assert len((inflight / "method-02.jsonl").read_text().splitlines()) == 3
+    head, *logged = [json.loads(line) for line in (inflight / "method-02.jsonl").read_text().splitlines()]
+    assert set(head) == {"log"} and len(logged) == 3 and all(set(e) >= {"x", "value", "ok", "reason"} for e in logged)
     before = _calls(cut)
     validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
     assert _calls(cut) - before == 8 - 3  # only the rest of GLIS in x runs again
@@ -112,8 +112,7 @@ def test_a_driven_reference_interrupted_mid_run_is_run_again_from_its_start(fami
     _stop_at(cut, 12)  # inside plant 0's DE reference: a driven optimiser cannot replay, so it keeps no log
     with pytest.raises(KeyboardInterrupt):
         validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
-    inflight = tmp_path / "cut" / INFLIGHT / "plant-00000"
-    assert not inflight.exists() or not list(inflight.iterdir())
+    assert not [p for p in (tmp_path / "cut" / INFLIGHT).glob("plant-00000-*/*")]
     before = _calls(cut)
     validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
     assert _calls(cut) - before == 2 * PER_PLANT
@@ -151,7 +150,7 @@ def test_kill_9_of_a_validation_on_two_workers_keeps_the_experiments_its_workers
     deadline = time.monotonic() + 120
     logged = {}
     while time.monotonic() < deadline and proc.poll() is None:
-        logged = {p.parent.name: len(p.read_text().splitlines()) for p in (out / INFLIGHT).glob("plant-*/method-*")
+        logged = {p.parent.name: len(p.read_text().splitlines()) - 1 for p in (out / INFLIGHT).glob("plant-*/method-*")
                   if p.suffix == ".jsonl"} if (out / INFLIGHT).is_dir() else {}
         if len(logged) == 2 and min(logged.values()) >= 2:
             break
@@ -167,7 +166,7 @@ def test_kill_9_of_a_validation_on_two_workers_keeps_the_experiments_its_workers
     killed_run = _calls(spec) - before
     kept = sum(len(pd.read_parquet(p)) for p in (out / INFLIGHT).glob("*/method-*.parquet"))
     for log in (out / INFLIGHT).glob("*/method-*.jsonl"):
-        kept += sum(1 for line in log.read_bytes().splitlines(keepends=True) if line.endswith(b"\n"))
+        kept += sum(1 for line in log.read_bytes().splitlines(keepends=True) if line.endswith(b"\n")) - 1
     assert 4 <= kept and killed_run - kept <= 2  # at most the experiment each worker was running is lost
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stderr
@@ -180,3 +179,26 @@ def test_kill_9_of_a_validation_on_two_workers_keeps_the_experiments_its_workers
     assert rerun == whole - kept  # every kept experiment is replayed, none run twice
     a, b = pd.read_parquet(ref / "history.parquet"), pd.read_parquet(out / "history.parquet")
     pd.testing.assert_frame_equal(a[SAME], b[SAME])
+
+
+def test_methods_kept_for_another_fit_of_the_model_are_not_taken(family, model, tmp_path):
+    """The in-flight methods are kept under the validation's key and the model's files: after a
+    refit (the validation directory removed by hand, its in-flight copy put back) they are dropped."""
+    import shutil
+
+    from calib.embed.fit import train_model
+
+    cut = family("cut")
+    _stop_at(cut, PER_PLANT + 30 + 8 + 3)
+    with pytest.raises(KeyboardInterrupt):
+        validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    kept = tmp_path / "kept"
+    shutil.copytree(tmp_path / "cut" / INFLIGHT, kept)
+    shutil.rmtree(tmp_path / "cut")
+    train_model(tmp_path / "data", model, kind="pca", settings={"latent_dim": 2})  # another fit, same directory
+    (tmp_path / "cut").mkdir()
+    shutil.copytree(kept, tmp_path / "cut" / INFLIGHT)
+    before = _calls(cut)
+    validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    assert _calls(cut) - before == 2 * PER_PLANT  # both plants run in full: nothing kept is taken
+    assert not (tmp_path / "cut" / INFLIGHT).exists() or not list((tmp_path / "cut" / INFLIGHT).iterdir())
