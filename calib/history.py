@@ -106,8 +106,18 @@ class ExperimentLog:
         self._entries: list[dict[str, Any]] = []
         if self.path is None or not self.path.is_file():
             return
+        lines, good = self._read(self.path)
+        if not lines or lines[0] != {"log": self.key}:
+            good, lines = 0, []  # another search's log (or none yet): start afresh
+        self._entries = lines[1:]
+        if good != self.path.stat().st_size:
+            self._truncate(good)
+
+    @staticmethod
+    def _read(path: Path) -> tuple[list[dict[str, Any]], int]:
+        """The log's valid lines and their length in bytes."""
         good, lines = 0, []
-        with open(self.path, "rb") as fh:
+        with open(path, "rb") as fh:
             for line in fh:
                 try:
                     if not line.endswith(b"\n"):
@@ -116,11 +126,16 @@ class ExperimentLog:
                 except ValueError:
                     break  # a torn or corrupt line: the log is its prefix before it
                 good += len(line)
-        if not lines or lines[0] != {"log": self.key}:
-            good, lines = 0, []  # another search's log (or none yet): start afresh
-        self._entries = lines[1:]
-        if good != self.path.stat().st_size:
-            self._truncate(good)
+        return lines, good
+
+    @classmethod
+    def peek(cls, path: str | os.PathLike) -> list[dict[str, Any]]:
+        """The experiments a log holds, read without touching it (for ``calib dataset info``)."""
+        try:
+            lines, _ = cls._read(Path(path))
+        except OSError:
+            return []
+        return lines[1:] if lines and set(lines[0]) == {"log"} else []
 
     def __len__(self) -> int:
         return len(self._entries)

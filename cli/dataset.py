@@ -161,6 +161,9 @@ def info(
     if s["worker_deaths"] or s["interrupted_plants"]:
         typer.echo(f"worker processes died {s['worker_deaths']} time(s); {s['interrupted_plants']} plant(s) were "
                    "interrupted by a stopped session and rerun")
+    if s["inflight"]:
+        typer.echo(f"in flight when the last session stopped: {len(s['inflight'])} plant(s) with "
+                   f"{sum(s['inflight'].values())} experiments logged; the same command replays them and goes on")
 
 
 @app.command()

@@ -9,10 +9,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
 from calib.dataset import SweepSettings, load_dataset, run_sweep
 from calib.dataset.store import INFLIGHT, RunStore
 from calib.validate import ValidationSettings, validate
+from calib_cli.main import app
 
 HERE = Path(__file__).parent
 SWEEP = SweepSettings(optimizer="glis", budget=12, keep=4)
@@ -59,6 +61,9 @@ def test_a_sweep_interrupted_mid_plant_resumes_it_and_gives_the_uninterrupted_da
     assert list(RunStore(tmp_path / "cut").finished()) == [0]
     log = tmp_path / "cut" / INFLIGHT / "plant-000001.jsonl"
     assert len(log.read_text().splitlines()) == 1 + 5  # the search's key, then its experiments
+    info = CliRunner().invoke(app, ["dataset", "info", str(tmp_path / "cut")])
+    assert info.exit_code == 0 and ("in flight when the last session stopped: 1 plant(s) with 5 experiments logged; "
+                                    "the same command replays them") in info.output, info.output
     before = _calls(cut)
     run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
     assert _calls(cut) - before == 3 * 12 - 12 - 5  # the 5 logged experiments are not run again
