@@ -54,9 +54,18 @@ def validate(
     )
     with progress_bar() as bar:
         task = bar.add_task("validation experiments", total=None, status=f"{plants} plants")
+        started: list[int] = []
+
+        def show(done: int, total: int) -> None:
+            if not started:  # the first call counts the plants finished by earlier runs
+                started.append(done)
+                if done:
+                    typer.echo(f"resuming the validation in {out}: {round(done / total * plants)} of {plants} plants "
+                               "finished earlier; plants left in flight go on from their logged experiments", err=True)
+            bar.update(task, completed=done, total=total)
+
         bounds = run_validation(model_dir, out, settings, dataset_dir=dataset, workers=workers or None,
-                                scheduler=scheduler, dask_workers=dask_workers,
-                                progress=lambda done, total: bar.update(task, completed=done, total=total))
+                                scheduler=scheduler, dask_workers=dask_workers, progress=show)
     for name, entry in bounds.items():
         b = entry["bound"]
         if b is None:

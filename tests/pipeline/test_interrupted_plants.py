@@ -207,3 +207,19 @@ def test_methods_kept_for_another_fit_of_the_model_are_not_taken(family, model, 
     validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
     assert _calls(cut) - before == 2 * PER_PLANT  # both plants run in full: nothing kept is taken
     assert not (tmp_path / "cut" / INFLIGHT).exists() or not list((tmp_path / "cut" / INFLIGHT).iterdir())
+
+
+def test_the_cli_says_an_interrupted_validation_resumes_and_what_it_kept(family, model, tmp_path):
+    train = family("train")  # the model's own family, which the CLI rebuilds
+    cmd = ["validate", str(model), "-o", str(tmp_path / "v"), "-m", "2", "--seed", "1000", "--budget", "8",
+           "--glis-budget", "8", "--reference", "de", "--reference-budget", "30", "--n-initial", "3", "--no-bound",
+           "--workers", "1"]
+    _stop_at(train, _calls(train) + PER_PLANT + 30 + 2)  # plant 1 in its Meta-GLIS
+    cut = CliRunner().invoke(app, cmd)
+    assert cut.exit_code == 130 and "interrupted: finished work is saved; run the same command again" in cut.output
+    before = _calls(train)
+    again = CliRunner().invoke(app, cmd)
+    assert again.exit_code == 0, again.output
+    assert ("resuming the validation in " + str(tmp_path / "v") + ": 1 of 2 plants finished earlier; plants left in "
+            "flight go on from their logged experiments") in again.output
+    assert _calls(train) - before == PER_PLANT - 30 - 2  # plant 1's reference and 2 experiments kept
