@@ -138,7 +138,13 @@ class ExperimentLog:
         return lines[1:] if lines and set(lines[0]) == {"log"} else []
 
     def __len__(self) -> int:
+        """Experiments the log holds from an earlier run (after :meth:`drive`: those it replayed)."""
         return len(self._entries)
+
+    @property
+    def replayed_seconds(self) -> float:
+        """What the experiments :meth:`drive` replayed took when they ran."""
+        return float(sum(e["seconds"] for e in self._entries))
 
     def _truncate(self, size: int) -> None:
         try:

@@ -466,11 +466,13 @@ def _run(build: Callable[[], Any], family: Family, theta: np.ndarray, budget: in
     """One method (the optimiser ``build()`` returns) on one plant through the evaluation driver,
     as history rows; resumed from and recorded in ``log``."""
     t0 = time.perf_counter()
-    result = (ExperimentLog(None) if log is None else log).drive(build, family, theta, budget, seed=seed, progress=beat)
+    log = ExperimentLog(None) if log is None else log
+    result = log.drive(build, family, theta, budget, seed=seed, progress=beat)
     if beat:
         beat.finished(len(result.F))
     frame = history_frame(result, family.x_space.names, label)
-    frame["method_seconds"] = time.perf_counter() - t0
+    # A resumed method ran its replayed experiments in an earlier session: count their time.
+    frame["method_seconds"] = time.perf_counter() - t0 + log.replayed_seconds
     if len(frame) > KEEP_ALL_ROWS:
         # A reference run of 200,000 experiments would store 30 MB per plant: keep the experiments
         # that improved the best value, the failures and the last one.

@@ -106,6 +106,8 @@ def dataset(
         f"{summary.failed} failed; {summary.evaluations} experiments ({summary.failed_evaluations} failed, "
         f"stored with their reason) in {summary.seconds:.1f} s ({summary.rate:,.1f}/s)"
         + (f"; {summary.worker_deaths} worker process(es) died" if summary.worker_deaths else "")
+        + (f"; {summary.replayed} more replayed from the logs of plants an earlier run left in flight"
+           if summary.replayed else "")
     )
     for instance, reason in sorted(summary.failed_plants.items()):
         typer.echo(f"  plant {instance} failed: {reason.splitlines()[0] if reason else '?'}", err=True)

@@ -266,6 +266,7 @@ class RunStore:
                 "reason": result.reason,
                 "rows": int(len(result.rows)),
                 "evaluations": int(result.evaluations),
+                "replayed": int(getattr(result, "replayed", 0)),
                 "failed_evaluations": int(result.failed_evaluations),
                 "failure_reasons": result.failure_reasons,
                 "seconds": round(float(result.seconds), 4),

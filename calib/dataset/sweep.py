@@ -133,6 +133,8 @@ class SweepSummary:
     """Failed experiments (stored as rows with their reason) of the plants run in this session."""
     worker_deaths: int = 0
     """Worker processes that died in this session (their plants were rerun or recorded as failed)."""
+    replayed: int = 0
+    """Experiments of plants an earlier session left in flight, taken from their logs (not in ``evaluations``)."""
 
     @property
     def rate(self) -> float:
@@ -221,7 +223,7 @@ def run_sweep(
             budget=int(settings.budget),
         )
         failed_plants = {i: e.get("reason", "") for i, e in finished.items() if e.get("status") != "ok"}
-        failed_evaluations = 0
+        failed_evaluations = replayed = 0
         if progress:
             progress(state)
         # A session is journaled when it starts, so one killed with the run still counts; plants a
@@ -254,7 +256,8 @@ def run_sweep(
                 store.record_plant(outcome, attempts)
                 Path(task.log_file).unlink(missing_ok=True)  # the part holds the plant now
                 state.done += 1
-                state.evaluations += outcome.evaluations
+                state.evaluations += outcome.evaluations - outcome.replayed
+                replayed += outcome.replayed
                 failed_evaluations += outcome.failed_evaluations  # as `dataset info` counts them
                 if outcome.status != "ok":
                     state.failed += 1
@@ -268,7 +271,7 @@ def run_sweep(
             store.append({"event": "session_end", "seconds": round(time.perf_counter() - started, 3),
                           "plants": state.done - state.resumed, "evaluations": state.evaluations})
         return SweepSummary(Path(out), sweep_plan.n, state.done, state.failed, state.resumed, state.evaluations,
-                            time.perf_counter() - started, failed_plants, failed_evaluations, len(deaths))
+                            time.perf_counter() - started, failed_plants, failed_evaluations, len(deaths), replayed)
     finally:
         store.unlock()  # the run directory is free for the next session
 

@@ -74,6 +74,8 @@ class PlantResult:
     failure_reasons: dict[str, int] = field(default_factory=dict)
     cpu_seconds: float = 0.0
     """CPU time the worker spent on the plant (wall time minus waiting for a core)."""
+    replayed: int = 0
+    """Experiments taken from the plant's log of an interrupted earlier run (counted in ``evaluations``)."""
 
 
 def run_plant(task: PlantTask) -> PlantResult:
@@ -95,10 +97,10 @@ def run_plant(task: PlantTask) -> PlantResult:
 
     heartbeat = Heartbeat(task.progress_file)
     heartbeat(0)  # the plant is in flight from now on (a killed session's journal names it)
+    key = {k: v for k, v in asdict(task).items() if k not in ("progress_file", "log_file")}
+    log = ExperimentLog(task.log_file, key)
     try:
-        key = {k: v for k, v in asdict(task).items() if k not in ("progress_file", "log_file")}
-        result = ExperimentLog(task.log_file, key).drive(build, family, task.theta, task.budget, seed=eval_seed,
-                                                         progress=heartbeat)
+        result = log.drive(build, family, task.theta, task.budget, seed=eval_seed, progress=heartbeat)
         status, reason = "ok", ""
     except CONFIGURATION:
         raise  # the family cannot run at all: stop the sweep with its message
@@ -120,8 +122,10 @@ def run_plant(task: PlantTask) -> PlantResult:
     reasons = dict(Counter(r for r, ok in zip(result.reasons, result.ok) if not ok))
     if status != "ok":
         reasons[reason.splitlines()[0]] = 1
-    return PlantResult(task.instance, rows, status, reason, len(result.F), n_failed, time.perf_counter() - started,
-                       worker, reasons, time.process_time() - cpu_started)
+    # A resumed plant ran its replayed experiments in an earlier session: their time counts.
+    return PlantResult(task.instance, rows, status, reason, len(result.F), n_failed,
+                       time.perf_counter() - started + log.replayed_seconds, worker, reasons,
+                       time.process_time() - cpu_started, replayed=len(log))
 
 
 class Heartbeat:

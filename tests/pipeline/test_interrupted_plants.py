@@ -65,8 +65,10 @@ def test_a_sweep_interrupted_mid_plant_resumes_it_and_gives_the_uninterrupted_da
     assert info.exit_code == 0 and ("in flight when the last session stopped: 1 plant(s) with 5 experiments logged; "
                                     "the same command replays them") in info.output, info.output
     before = _calls(cut)
-    run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
+    summary = run_sweep(cut, tmp_path / "cut", n=3, seed=0, workers=1, settings=SWEEP)
     assert _calls(cut) - before == 3 * 12 - 12 - 5  # the 5 logged experiments are not run again
+    assert (summary.evaluations, summary.replayed) == (2 * 12 - 5, 5)  # this session's experiments, and the kept
+    assert RunStore(tmp_path / "cut").finished()[1]["replayed"] == 5
     assert not log.exists()  # the plant's part holds them now
     a, b = load_dataset(tmp_path / "whole"), load_dataset(tmp_path / "cut")
     assert (~a["ok"].astype(bool)).any()  # crashed experiments are replayed as failures
