@@ -412,9 +412,13 @@ class _FinishedMethods:
             return compute(ExperimentLog(None))
         part = self.dir / f"method-{k:02d}.parquet"
         if part.is_file():
-            frame = pd.read_parquet(part)
-            self.beat.finished(int(frame["eval"].max()) + 1 if len(frame) else 0)
-            return frame
+            try:
+                frame = pd.read_parquet(part)
+            except (OSError, ValueError):  # unreadable (a damaged disk): the method runs again
+                part.unlink(missing_ok=True)
+            else:
+                self.beat.finished(int(frame["eval"].max()) + 1 if len(frame) else 0)
+                return frame
         log = ExperimentLog(self.dir / f"method-{k:02d}.jsonl", {"inflight": self.dir.name, "method": k})
         frame = compute(log)
         try:

@@ -225,3 +225,20 @@ def test_the_cli_says_an_interrupted_validation_resumes_and_what_it_kept(family,
     assert ("resuming the validation in " + str(tmp_path / "v") + ": 1 of 2 plants finished earlier; plants left in "
             "flight go on from their logged experiments") in again.output
     assert _calls(train) - before == PER_PLANT - 30 - 2  # plant 1's reference and 2 experiments kept
+
+
+def test_a_damaged_kept_method_is_run_again(family, model, tmp_path):
+    cut = family("cut")
+    _stop_at(cut, PER_PLANT + 30 + 8 + 3)
+    with pytest.raises(KeyboardInterrupt):
+        validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    inflight, = (tmp_path / "cut" / INFLIGHT).glob("plant-00001-*")
+    (inflight / "method-01.parquet").write_bytes(b"PAR1 not a parquet file")
+    before = _calls(cut)
+    validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
+    assert _calls(cut) - before == 8 + 8 - 3  # Meta-GLIS again, and the rest of GLIS
+    whole = family("whole")
+    validate(model, tmp_path / "whole", VALIDATION, problem=whole, workers=1)
+    a = pd.read_parquet(tmp_path / "whole" / "history.parquet")
+    b = pd.read_parquet(tmp_path / "cut" / "history.parquet")
+    pd.testing.assert_frame_equal(a[SAME], b[SAME])
