@@ -16,7 +16,7 @@ own sweep evaluation seed, so they are the experiments the sweep would have run 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -24,7 +24,7 @@ import numpy as np
 
 from calib.dataset.executors import Crash, run_tasks
 from calib.dataset.plan import plant_seeds
-from calib.dataset.store import RunStore
+from calib.dataset.store import INFLIGHT, RunStore
 from calib.errors import ConfigError, DataError
 from calib.manifest import MANIFEST, read_manifest, write_json
 
@@ -48,6 +48,8 @@ class TransferTask:
     """Their best points."""
     progress_file: str = ""
     """Where the worker writes how many experiments it has run (live progress only; optional)."""
+    log_file: str = ""
+    """Where the worker logs each experiment as it ends, and from which a rerun resumes the plant."""
 
 
 @dataclass
@@ -73,7 +75,7 @@ class TransferResult:
 def run_transfer(task: TransferTask) -> TransferResult:
     """Evaluate one plant's transferred points (executed in a worker process)."""
     from calib.dataset.task import Heartbeat, failed_plant_rows, log_rows
-    from calib.history import drive
+    from calib.history import ExperimentLog
     from calib.optim import make_optimizer
     from calib.problems import cached_family
 
@@ -83,8 +85,10 @@ def run_transfer(task: TransferTask) -> TransferResult:
     X = np.asarray(task.X, dtype=float).reshape(len(task.X), family.x_space.dim)
     space = family.x_space
     if len(X):
-        result = drive(make_optimizer("stored", space.lower, space.upper, points=X), family, task.theta, len(X),
-                       seed=eval_seed, progress=Heartbeat(task.progress_file))
+        key = {k: v for k, v in asdict(task).items() if k not in ("progress_file", "log_file")}
+        result = ExperimentLog(task.log_file, key).drive(
+            lambda: make_optimizer("stored", space.lower, space.upper, points=X), family, task.theta, len(X),
+            seed=eval_seed, progress=Heartbeat(task.progress_file))
         rows = log_rows(family, task, result, np.arange(len(X)))
     else:  # nothing new to try: an empty part still marks the plant done
         rows = failed_plant_rows(family, task, "").iloc[:0]
@@ -177,6 +181,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
             int(instance), tuple(map(float, thetas[row])), dict(family.spec), int(manifest.seeds["sweep"]),
             int(settings_sweep.get("budget", 0)), tuple(int(ids[j]) for j in others),
             tuple(tuple(map(float, X_best[j])) for j in others), str(live / f"plant-{int(instance)}"),
+            str(run_dir / INFLIGHT / f"transfer-{int(instance):06d}.jsonl"),
         ))
     if old is None:
         write_json(run_dir / MANIFEST, {**manifest, "transfer": settings})
@@ -206,6 +211,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
         rows = outcome.rows
         ok = rows["ok"].astype(bool)
         store.record_transfer(task.instance, rows, failed=int((~ok).sum()), seconds=outcome.seconds)
+        Path(task.log_file).unlink(missing_ok=True)  # the part holds the plant's transfer now
         count += 1
         evaluations += len(rows)
         failed += int((~ok).sum())

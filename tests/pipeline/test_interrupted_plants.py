@@ -84,6 +84,30 @@ def _model(spec: dict, out: Path) -> Path:
     return out / "model"
 
 
+def test_a_transfer_pass_interrupted_mid_plant_replays_its_logged_experiments(family, tmp_path):
+    import shutil
+
+    from calib.dataset.transfer import transfer_optima
+
+    spec = family("transfer")
+    run_sweep(spec, tmp_path / "whole", n=4, seed=0, workers=1, settings=SWEEP)
+    shutil.copytree(tmp_path / "whole", tmp_path / "cut")
+    transfer_optima(tmp_path / "whole", workers=1)
+    per_plant = len(pd.read_parquet(tmp_path / "whole" / "parts" / "transfer-000000.parquet"))
+    assert per_plant == 3  # the best points of the 3 other plants
+    _stop_at(spec, _calls(spec) + per_plant + 2)  # plant 0's transfer finishes, plant 1's after 2 experiments
+    with pytest.raises(KeyboardInterrupt):
+        transfer_optima(tmp_path / "cut", workers=1)
+    before = _calls(spec)
+    transfer_optima(tmp_path / "cut", workers=1)
+    assert _calls(spec) - before == 4 * per_plant - per_plant - 2
+    assert not list((tmp_path / "cut" / INFLIGHT).glob("transfer-*"))
+    for i in range(4):
+        a, b = (pd.read_parquet(tmp_path / run / "parts" / f"transfer-{i:06d}.parquet") for run in ("whole", "cut"))
+        pd.testing.assert_frame_equal(a.drop(columns=[c for c in a if "seconds" in c]),
+                                      b.drop(columns=[c for c in b if "seconds" in c]))
+
+
 @pytest.fixture
 def model(family, tmp_path):
     return _model(family("train"), tmp_path)
