@@ -160,11 +160,17 @@ class ExperimentLog:
         if self.path is None:
             return
         try:
+            line = json.dumps(outcome_entry(x, outcome), sort_keys=True).encode() + b"\n"
+        except (TypeError, ValueError):
+            # An extra JSON cannot hold (bytes, a complex number): the run goes on, unlogged from here.
+            self.path = None
+            return
+        try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "ab") as fh:
                 if fh.tell() == 0:
                     fh.write(json.dumps({"log": self.key}, sort_keys=True).encode() + b"\n")
-                fh.write(json.dumps(outcome_entry(x, outcome), sort_keys=True).encode() + b"\n")
+                fh.write(line)
         except OSError:
             self.path = None  # unreachable from this worker: the run goes on without a log
 
@@ -180,8 +186,8 @@ class ExperimentLog:
                 return drive(optimizer, family, theta, budget, seed=seed, progress=progress, replay=self.replay(),
                              record=self.record)
             except ReplayMismatch:
-                # Written by another search (another calib version, say): the run directory's
-                # manifest guards the inputs, so only the log is stale. Start the search afresh.
+                # The key matches but the search asks other points (another calib version, say):
+                # the log is stale. Start the search afresh.
                 optimizer, self._entries = build(), []
                 self._truncate(0)
         return drive(optimizer, family, theta, budget, seed=seed, progress=progress, record=self.record)

@@ -181,3 +181,21 @@ def test_a_log_of_another_search_is_discarded_and_a_driven_optimiser_keeps_none(
     blocked.write_text("")
     unreachable = ExperimentLog(blocked / "log.jsonl").drive(_glis(), fam, theta, 4)  # runs without a log
     assert len(unreachable.F) == 4
+
+
+def test_an_extra_json_cannot_hold_stops_the_log_not_the_run(tmp_path):
+    from calib.history import ExperimentLog
+
+    class Bytes(Flaky):
+        def evaluate(self, x, theta, seed=0):
+            out = super().evaluate(x, theta, seed)
+            if isinstance(out, Evaluation) and out.ok:
+                return Evaluation(out.value, True, "", {"tag": b"raw"})
+            return out
+
+    path = tmp_path / "log.jsonl"
+    result = ExperimentLog(path).drive(_glis(), Bytes(), np.array([0.5]), 8)
+    assert len(result.F) == 8  # every experiment ran
+    first_ok = int(np.flatnonzero(result.ok)[0])
+    logged = path.read_text().splitlines()[1:] if path.exists() else []
+    assert len(logged) == first_ok  # the experiments before the first success with the bytes extra
