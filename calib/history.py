@@ -177,9 +177,11 @@ class ExperimentLog:
     def drive(self, build: Callable[[], Optimizer], family: Family, theta: np.ndarray, budget: int, *,
               seed: int = 0, progress: Callable[[int], None] | None = None) -> OptimResult:
         """:func:`drive` with the optimiser ``build()`` returns, resumed from and recorded in this
-        log when it is ask/tell (a driven optimiser cannot replay: it runs from the start, unrecorded)."""
+        log. A driven optimiser (DE, Nelder-Mead) replays as an ask/tell one does: seeded, its
+        library loop asks the same points again. Only on a vectorised formula, whose populations
+        cost less than their record, does it run from the start, unrecorded."""
         optimizer = build()
-        if not isinstance(optimizer, AskTellOptimizer) or self.path is None:
+        if self.path is None or (family.vectorised and not isinstance(optimizer, AskTellOptimizer)):
             return drive(optimizer, family, theta, budget, seed=seed, progress=progress)
         if self._entries:
             try:

@@ -165,8 +165,9 @@ def test_an_experiment_log_resumes_a_search_and_keeps_only_its_valid_prefix(tmp_
     assert list(resumed.reasons) == list(whole.reasons)
 
 
-def test_a_log_of_another_search_is_discarded_and_a_driven_optimiser_keeps_none(tmp_path):
+def test_a_log_of_another_search_is_discarded_and_a_vectorised_formula_keeps_none(tmp_path):
     from calib.history import ExperimentLog
+    from calib.problems.rosenbrock import RosenbrockFamily
 
     fam, theta = Flaky(), np.array([0.5])
     path = tmp_path / "log.jsonl"
@@ -174,9 +175,12 @@ def test_a_log_of_another_search_is_discarded_and_a_driven_optimiser_keeps_none(
     other = ExperimentLog(path).drive(_glis(seed=2), fam, theta, 7)  # seed 2 asks other points
     np.testing.assert_array_equal(other.X, drive(_glis(seed=2)(), fam, theta, 7).X)
     assert len(path.read_text().splitlines()) == 1 + 7  # rewritten by the search that ran
-    driven = tmp_path / "driven.jsonl"
-    ExperimentLog(driven).drive(lambda: make_optimizer("de", [-1.0], [1.0], seed=0), fam, theta, 20)
-    assert not driven.exists()
+    # DE on a formula evaluates whole populations, cheaper than their record: no log.
+    rosen = RosenbrockFamily(3)
+    formula = tmp_path / "formula.jsonl"
+    r = ExperimentLog(formula).drive(lambda: make_optimizer("de", rosen.x_space.lower, rosen.x_space.upper, seed=0),
+                                     rosen, rosen.sample_theta(1, 0)[0], 60)
+    assert len(r.F) == 60 and not formula.exists()
     blocked = tmp_path / "file"
     blocked.write_text("")
     unreachable = ExperimentLog(blocked / "log.jsonl").drive(_glis(), fam, theta, 4)  # runs without a log
@@ -199,3 +203,42 @@ def test_an_extra_json_cannot_hold_stops_the_log_not_the_run(tmp_path):
     first_ok = int(np.flatnonzero(result.ok)[0])
     logged = path.read_text().splitlines()[1:] if path.exists() else []
     assert len(logged) == first_ok  # the experiments before the first success with the bytes extra
+
+
+class Interrupting(Counting):
+    """Counting, with a Ctrl-C at the experiment numbered ``stop_at`` (1-based)."""
+
+    def __init__(self, stop_at=None):
+        super().__init__()
+        self.stop_at = stop_at
+
+    def evaluate(self, x, theta, seed=0):
+        if self.calls + 1 == self.stop_at:
+            raise KeyboardInterrupt
+        return super().evaluate(x, theta, seed)
+
+
+@pytest.mark.parametrize(("name", "budget", "stop_at"), [("de", 40, 23), ("nelder-mead", 70, 58)])
+def test_a_driven_optimiser_interrupted_replays_its_log_and_goes_on(tmp_path, name, budget, stop_at):
+    from calib.history import ExperimentLog
+
+    def build():
+        return make_optimizer(name, [-1.0], [1.0], seed=4)
+
+    theta = np.array([0.5])
+    whole = drive(build(), Flaky(), theta, budget)
+    assert (~whole.ok[:stop_at - 1]).any()  # failures are replayed as failures
+    path = tmp_path / "log.jsonl"
+    with pytest.raises(KeyboardInterrupt):
+        ExperimentLog(path).drive(build, Interrupting(stop_at=stop_at), theta, budget)
+    log = ExperimentLog(path)
+    assert len(log) == stop_at - 1
+    counting = Counting()
+    resumed = log.drive(build, counting, theta, budget)
+    assert counting.calls == budget - (stop_at - 1) and len(path.read_text().splitlines()) == 1 + budget
+    np.testing.assert_array_equal(resumed.X, whole.X)
+    np.testing.assert_array_equal(resumed.F, whole.F)
+    assert list(resumed.reasons) == list(whole.reasons)
+    # Another seed's library loop asks other points: its log is discarded, the search runs afresh.
+    other = ExperimentLog(path).drive(lambda: make_optimizer(name, [-1.0], [1.0], seed=5), Flaky(), theta, budget)
+    np.testing.assert_array_equal(other.X, drive(make_optimizer(name, [-1.0], [1.0], seed=5), Flaky(), theta, budget).X)

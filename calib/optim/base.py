@@ -542,12 +542,13 @@ def run(
     evaluations (resumed, or told stored points) makes ``budget - k`` more. ``progress(n)`` is
     called with the number of evaluations after each one.
 
-    Resuming an interrupted run (ask/tell optimisers): ``replay`` holds the (x, outcome) of the
-    experiments it already ran, in order. A seeded optimiser asks the same points again, and each
+    Resuming an interrupted run: ``replay`` holds the (x, outcome) of the experiments it already
+    ran, in order. A seeded optimiser, ask/tell or driven, asks the same points again, and each
     is told its recorded outcome instead of being run again; an asked point that is not exactly
     the recorded one is an error (another search wrote the record). ``record(x, outcome)`` is called
     after each new experiment, before the optimiser is told, so that an interruption loses at
-    most the experiment in progress.
+    most the experiment in progress. A vectorised formula's populations (``batch``) are neither
+    replayed nor recorded: they cost less than their record.
     """
     budget = int(budget)
     if budget < 1:
@@ -577,23 +578,28 @@ def run(
         t_objective += time.perf_counter() - t0
         return history.add_values(X, raw, each)
 
+    replayed, n_before = list(replay), len(history)
+
+    def outcome_of(x: np.ndarray) -> Outcome:
+        i = len(history) - n_before
+        if i < len(replayed):
+            return _replayed(x, replayed[i], i)
+        outcome = evaluate(x[None, :])[0]
+        if record:
+            record(x, outcome)
+        return outcome
+
     if isinstance(optimizer, AskTellOptimizer):
-        replayed = list(replay)
         while len(history) < budget:
             x = np.asarray(optimizer.ask(), dtype=float)
-            i = len(history)
-            if i < len(replayed):
-                outcome = _replayed(x, replayed[i], i)
-            else:
-                outcome = evaluate(x[None, :])[0]
-                if record:
-                    record(x, outcome)
-            optimizer.tell(x, outcome)
+            optimizer.tell(x, outcome_of(x))
             if progress:
                 progress(len(history))
-    elif replay or record:
-        raise ConfigError(f"only an ask/tell optimiser resumes an interrupted run; {optimizer.name!r} is driven")
+    elif batch is not None and (replay or record):
+        raise ConfigError(f"a vectorised formula's populations are not replayed or recorded ({optimizer.name!r} "
+                          "proposes whole populations): run it without replay and record")
     elif isinstance(optimizer, DrivenOptimizer):
+        mismatch: list[ReplayMismatch] = []
 
         def evaluate_rows(X: np.ndarray) -> np.ndarray:
             X = np.clip(np.atleast_2d(np.asarray(X, dtype=float)), optimizer.lower, optimizer.upper)
@@ -604,7 +610,13 @@ def run(
                 values = vectorised(X[:room])
             else:
                 values = []
-                for x, outcome in zip(X[:room], evaluate(X[:room])):
+                for x in X[:room]:
+                    try:
+                        outcome = outcome_of(x)
+                    except ReplayMismatch as err:
+                        # Out of the library loop as a stop: scipy turns a ValueError into its own.
+                        mismatch.append(err)
+                        raise BudgetExhausted from err
                     raw, _, _ = history.add(x, outcome)
                     values.append(history.penalised(raw))
             if progress:
@@ -620,6 +632,8 @@ def run(
                 optimizer.drive(lambda x: float(evaluate_rows(x)[0]), budget - len(history))
         except BudgetExhausted:
             pass
+        if mismatch:
+            raise mismatch[0]
     else:
         raise ConfigError(f"{type(optimizer).__name__} is neither an ask/tell nor a driven optimiser")
     seconds = time.perf_counter() - t_start

@@ -21,7 +21,7 @@ SWEEP = SweepSettings(optimizer="glis", budget=12, keep=4)
 VALIDATION = ValidationSettings(plants=2, seed=1000, budget=8, glis_budget=8, reference="de", reference_budget=30,
                                 methods=("meta-glis", "glis"), n_initial=3, require_bound=False)
 PER_PLANT = 30 + 8 + 8
-"""Experiments of one validation plant: DE reference (driven), Meta-GLIS, GLIS in x."""
+"""Experiments of one validation plant: DE reference (a driven optimiser), Meta-GLIS, GLIS in x."""
 SAME = ["plant", "method", "eval", "f", "ok", "reason", "best_so_far"]
 
 
@@ -138,15 +138,21 @@ def test_a_validation_interrupted_mid_plant_keeps_its_finished_methods_and_exper
     pd.testing.assert_frame_equal(a[x], b[x])
 
 
-def test_a_driven_reference_interrupted_mid_run_is_run_again_from_its_start(family, model, tmp_path):
+def test_a_driven_reference_interrupted_mid_run_replays_its_logged_experiments(family, model, tmp_path):
+    whole = family("whole")
+    validate(model, tmp_path / "whole", VALIDATION, problem=whole, workers=1)
     cut = family("cut")
-    _stop_at(cut, 12)  # inside plant 0's DE reference: a driven optimiser cannot replay, so it keeps no log
+    _stop_at(cut, 12)  # inside plant 0's DE reference: scipy's loop, seeded, asks the same points again
     with pytest.raises(KeyboardInterrupt):
         validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
-    assert not [p for p in (tmp_path / "cut" / INFLIGHT).glob("plant-00000-*/*")]
+    log, = (tmp_path / "cut" / INFLIGHT).glob("plant-00000-*/method-00.jsonl")
+    assert len(log.read_text().splitlines()) == 1 + 12
     before = _calls(cut)
     validate(model, tmp_path / "cut", VALIDATION, problem=cut, workers=1)
-    assert _calls(cut) - before == 2 * PER_PLANT
+    assert _calls(cut) - before == 2 * PER_PLANT - 12
+    a = pd.read_parquet(tmp_path / "whole" / "history.parquet")
+    b = pd.read_parquet(tmp_path / "cut" / "history.parquet")
+    pd.testing.assert_frame_equal(a[SAME], b[SAME])
 
 
 def _group(pgid: int) -> list[int]:
