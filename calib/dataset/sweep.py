@@ -18,6 +18,7 @@ from calib.dataset.store import INFLIGHT, RunStore
 from calib.dataset.task import PlantResult, PlantTask, failed_plant_rows
 from calib.optim.registry import OPTIMIZERS
 from calib.errors import ConfigError
+from calib.history import ExperimentLog
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,9 @@ class SweepProgress:
     evaluations: int
     """Experiments run in this session by finished plants."""
     running: int = 0
-    """Experiments run so far by plants still in flight (where workers can report it)."""
+    """Experiments run so far in this session by plants still in flight (where workers can report it)."""
+    logged: int = 0
+    """Experiments of plants still in flight that an earlier session ran and logged (replayed, not run again)."""
     budget: int = 1
     """Experiments per plant."""
     elapsed: float = 0.0
@@ -107,12 +110,13 @@ class SweepProgress:
     @property
     def completed(self) -> float:
         """Plants done plus the finished fraction of the ones in flight (for a smooth bar and ETA)."""
-        return self.done + min(self.running / max(self.budget, 1), self.total - self.done)
+        return self.done + min((self.running + self.logged) / max(self.budget, 1), self.total - self.done)
 
     @property
     def experiments(self) -> int:
-        """Experiments done: the budget of every finished plant plus those of plants in flight."""
-        return self.done * self.budget + min(self.running, (self.total - self.done) * self.budget)
+        """Experiments done: the budget of every finished plant plus those of plants in flight,
+        logged by an earlier session or run in this one."""
+        return self.done * self.budget + min(self.running + self.logged, (self.total - self.done) * self.budget)
 
     @property
     def experiments_total(self) -> int:
@@ -224,6 +228,10 @@ def run_sweep(
         )
         failed_plants = {i: e.get("reason", "") for i, e in finished.items() if e.get("status") != "ok"}
         failed_evaluations = replayed = 0
+        # What earlier sessions logged of the plants they left in flight counts as done from the
+        # start, and never towards this session's rate.
+        logged = {t.instance: len(ExperimentLog.peek(t.log_file)) for t in tasks if Path(t.log_file).is_file()}
+        state.logged = sum(logged.values())
         if progress:
             progress(state)
         # A session is journaled when it starts, so one killed with the run still counts; plants a
@@ -256,6 +264,8 @@ def run_sweep(
                 store.record_plant(outcome, attempts)
                 Path(task.log_file).unlink(missing_ok=True)  # the part holds the plant now
                 state.done += 1
+                logged.pop(task.instance, None)
+                state.logged = sum(logged.values())
                 state.evaluations += outcome.evaluations - outcome.replayed
                 replayed += outcome.replayed
                 failed_evaluations += outcome.failed_evaluations  # as `dataset info` counts them

@@ -100,7 +100,9 @@ def run_plant(task: PlantTask) -> PlantResult:
     key = {k: v for k, v in asdict(task).items() if k not in ("progress_file", "log_file")}
     log = ExperimentLog(task.log_file, key)
     try:
-        result = log.drive(build, family, task.theta, task.budget, seed=eval_seed, progress=heartbeat)
+        # The heartbeat counts this session's experiments: the sweep counted the logged ones.
+        result = log.drive(build, family, task.theta, task.budget, seed=eval_seed,
+                           progress=lambda n: heartbeat(max(0, n - len(log))))
         status, reason = "ok", ""
     except CONFIGURATION:
         raise  # the family cannot run at all: stop the sweep with its message

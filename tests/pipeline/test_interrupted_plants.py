@@ -76,6 +76,23 @@ def test_a_sweep_interrupted_mid_plant_resumes_it_and_gives_the_uninterrupted_da
                                   b.drop(columns=[c for c in b if "seconds" in c]))
 
 
+def test_a_resumed_sweeps_progress_counts_logged_experiments_as_done_and_not_towards_its_rate(family, tmp_path):
+    spec = family("slow", delay=0.25)  # each plant runs for seconds: the sweep reads the heartbeats
+    _stop_at(spec, 3)  # plant 0 is interrupted after 3 of its 12 experiments
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path / "run", n=2, seed=0, workers=1, settings=SWEEP)
+    before = _calls(spec)
+    states = []
+    run_sweep(spec, tmp_path / "run", n=2, seed=0, workers=1, settings=SWEEP,
+              progress=lambda s: states.append((s.done, s.logged, s.experiments, s.evaluations + s.running,
+                                                _calls(spec) - before)))
+    assert states[0] == (0, 3, 3, 0, 0)  # the bar starts at the logged experiments
+    assert all(ran <= run for _, _, _, ran, run in states), states  # the rate's count: this session's experiments
+    assert any(ran > 0 for done, _, _, ran, _ in states if done < 2), states  # the workers' heartbeats were seen
+    assert all(experiments == 3 + ran for done, _, experiments, ran, _ in states if done == 0)
+    assert states[-1] == (2, 0, 24, 24 - 3, 24 - 3)
+
+
 def _model(spec: dict, out: Path) -> Path:
     from calib.embed.fit import train_model
 
