@@ -187,22 +187,25 @@ def test_a_log_of_another_search_is_discarded_and_a_vectorised_formula_keeps_non
     assert len(unreachable.F) == 4
 
 
-def test_an_extra_json_cannot_hold_stops_the_log_not_the_run(tmp_path):
+def test_extras_a_table_and_a_log_cannot_hold_alike_are_not_kept_and_the_log_replays_the_rest(tmp_path):
     from calib.history import ExperimentLog
 
-    class Bytes(Flaky):
+    class Odd(Flaky):
         def evaluate(self, x, theta, seed=0):
             out = super().evaluate(x, theta, seed)
             if isinstance(out, Evaluation) and out.ok:
-                return Evaluation(out.value, True, "", {"tag": b"raw"})
+                return Evaluation(out.value, True, "", {"tag": b"raw", "z": 1j, "n": np.int64(3), "s": "a", "b": True})
             return out
 
     path = tmp_path / "log.jsonl"
-    result = ExperimentLog(path).drive(_glis(), Bytes(), np.array([0.5]), 8)
-    assert len(result.F) == 8  # every experiment ran
-    first_ok = int(np.flatnonzero(result.ok)[0])
-    logged = path.read_text().splitlines()[1:] if path.exists() else []
-    assert len(logged) == first_ok  # the experiments before the first success with the bytes extra
+    result = ExperimentLog(path).drive(_glis(), Odd(), np.array([0.5]), 8)
+    kept = {k for e in result.extra.values() for k in e if k.startswith("info.")}
+    assert kept >= {"info.n", "info.s", "info.b"} and not kept & {"info.tag", "info.z"}
+    assert len(path.read_text().splitlines()) == 1 + 8  # every experiment logged
+    counting = Counting()
+    again = ExperimentLog(path).drive(_glis(), counting, np.array([0.5]), 8)
+    assert counting.calls == 0
+    assert again.extra == result.extra  # a replayed extra is what it was
 
 
 class Interrupting(Counting):

@@ -41,7 +41,8 @@ class Evaluation:
     reason: str = ""
     """Why the evaluation failed or stopped early; empty when it succeeded."""
     info: Mapping[str, Any] = field(default_factory=dict)
-    """Scalar extras (cost breakdown, iteration counts) stored beside the value."""
+    """Scalar extras (cost breakdown, iteration counts) stored beside the value: numbers,
+    booleans and strings (others, such as bytes, are not kept)."""
 
 
 @dataclass(frozen=True)
