@@ -93,6 +93,9 @@ class MetaGLISSettings:
     other evaluated point (calib.staged.local_step)."""
     local_popsize: int | None = 4
     """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
+    recombine: int = 5
+    """Stage 3's first experiment: the rank-weighted mean of the best ``recombine`` points found
+    (CMA-ES's weights), before CMA-ES starts at the best point (0 or 1: none; calib.staged)."""
 
     def __post_init__(self) -> None:
         if self.budget < 1:
@@ -117,6 +120,7 @@ class MetaGLISSettings:
         check_float("local_scale", self.local_scale, 0.0, 10.0, open_low=True)
         if self.local_popsize is not None:
             check_int("local_popsize", self.local_popsize, 2)
+        check_int("recombine", self.recombine, 0)
 
 
 INITIAL_DESIGNS = ("lhs", "data", "nearest")

@@ -227,6 +227,14 @@ def local_step(X: np.ndarray, best: np.ndarray, lower: np.ndarray, upper: np.nda
     return float(np.clip(scale * d.min(), LOCAL_STEP_FLOOR, largest))
 
 
+def recombination(X: np.ndarray) -> np.ndarray:
+    """The weighted mean of the rows of ``X``, best first, with CMA-ES's recombination weights
+    w_i proportional to log(mu + 1/2) - log(i)."""
+    X = np.asarray(X, dtype=float)
+    w = np.log(len(X) + 0.5) - np.log(np.arange(1, len(X) + 1))
+    return (w / w.sum()) @ X
+
+
 class StagedMetaGLIS(AskTellOptimizer):
     """Ask/tell Meta-GLIS in three stages (module docstring); each history row has its ``stage``
     (1, 2 or 3) and, for stages 1 and 2, the latent point ``z.*`` GLIS was told."""
@@ -291,6 +299,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         else:
             self._start = [1] * len(self._stored_x)
         self._local = None
+        self._recombination_tried = False
         self._stage = self._start[0] if self._start else 2 if "latent" in self.stages else 3
         self._latent_used = 0
         self._stalled = 0
@@ -346,6 +355,17 @@ class StagedMetaGLIS(AskTellOptimizer):
             return 1
         return 3
 
+    def _recombined(self) -> np.ndarray | None:
+        """The rank-weighted mean of the best ``recombine`` successful points (None: fewer than two,
+        or a point already tried)."""
+        mu = int(self.settings.recombine)
+        ok = self.history.ok
+        if mu < 2 or ok.sum() < 2:
+            return None
+        X = self.history.X[ok][np.argsort(self.history.raw[ok], kind="stable")[:mu]]
+        x = recombination(X)
+        return None if (np.abs(self.history.X - x).max(axis=1) == 0).any() else x
+
     def _start_local(self) -> None:
         from calib.optim import make_optimizer
 
@@ -394,10 +414,18 @@ class StagedMetaGLIS(AskTellOptimizer):
             z = np.asarray(self._glis.ask(), dtype=float)
             self._pending.append((2, z))
             return np.clip(np.asarray(self.embedding.decode(z[None, :]), dtype=float)[0], self.lower, self.upper)
-        if self._local is None:
-            self._start_local()
         self._since_stored += 1
         self._pending.append((3, None))
+        if self._local is None and not self._recombination_tried:
+            # One experiment before CMA-ES: the best points found are noisy estimates of the
+            # plant's optimum around it, and their weighted mean, CMA-ES's own recombination,
+            # is often closer than any of them (Rosenbrock: see MetaGLISSettings.recombine).
+            self._recombination_tried = True
+            x = self._recombined()
+            if x is not None:
+                return x
+        if self._local is None:
+            self._start_local()
         return np.asarray(self._local.ask(), dtype=float)
 
     def tell(self, x: Any, value: Any) -> None:
@@ -412,7 +440,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         raw, good, _ = self.history.add(x, value, columns=columns)
         if z is not None and (stage == 2 or self.settings.tell_stored):
             self._glis.tell(z, value)
-        if stage == 3:
+        if stage == 3 and self._local is not None:  # None: the recombined point, told before CMA-ES starts
             self._local.tell(x, value)
         gained = good and StageRule.gained(best_before, raw, np.where(ok, self.history.raw[:-1], np.nan),
                                            self.rule.min_gain)

@@ -7,6 +7,8 @@ optima are points near c, as training plants' optima near the new plant's would 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -224,3 +226,31 @@ def test_stored_then_local_backs_off_from_the_stored_list_once_it_stops_paying(e
     assert [whole.extra[i]["stage"] for i in range(12)] == [1] * 8 + [3] * 4
     _, latent = staged_run(embedding, stored, settings(n_stored=3, stored_patience=1))
     assert [latent.extra[i]["stage"] for i in range(6)] == [1, 2, 1, 2, 1, 2]
+
+
+def test_recombination_weights_the_best_points_most():
+    from calib.staged import recombination
+
+    X = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    w = np.log(3.5) - np.log([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(recombination(X), (w / w.sum()) @ X)
+    assert recombination(X)[0] < 1 / 3  # the first (best) row weighs more than the others
+    np.testing.assert_array_equal(recombination(X[:1]), X[0])
+
+
+def test_stage_three_first_tries_the_weighted_mean_of_the_best_points(embedding, stored):
+    from calib.staged import recombination
+
+    s = settings(stages="stored+local", budget=12, n_stored=6, stored_patience=None, recombine=3)
+    opt, res = staged_run(embedding, stored, s)
+    stages = stages_of(res)
+    assert list(stages[:7]) == [1] * 6 + [3]
+    best3 = res.X[:6][np.argsort(res.raw[:6], kind="stable")[:3]]
+    np.testing.assert_allclose(res.X[6], recombination(best3))
+    # The stored optima lie on both sides of c: their mean is closer to it than any of them.
+    assert res.raw[6] < res.raw[:6].min()
+    # CMA-ES then starts from the best point: the recombined one.
+    np.testing.assert_allclose(opt._local.x0[0], res.X[6])
+    _, plain = staged_run(embedding, stored, replace(s, recombine=0))
+    np.testing.assert_array_equal(plain.X[:6], res.X[:6])
+    assert not np.allclose(plain.X[6], res.X[6])
