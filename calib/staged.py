@@ -9,9 +9,11 @@ Each stage fixes what the one before cannot do:
    design of the latent GLIS.
 2. **latent** -- GLIS over the latent box [0, 1]^n_z through the decoder (calib.calibrate's
    MetaGLIS): the search that generalises between training plants.
-3. **local** -- CMA-ES in x started at the best point found, with a small step: the decoder's
-   image is a manifold, so no latent search gets below the best value on it (the latent floor);
-   a search in x does.
+3. **local** -- first the rank-weighted mean of the best points found (``recombine``; the
+   stored optima of nearby plants scatter around the new plant's optimum, and their mean is
+   often nearer it than any of them), then CMA-ES in x started at the best point, with a small
+   step: the decoder's image is a manifold, so no latent search gets below the best value on it
+   (the latent floor); a search in x does.
 
 The rule that moves between stages (:class:`StageRule`, documented and measured by
 ``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points; in
