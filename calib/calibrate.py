@@ -95,7 +95,10 @@ class MetaGLISSettings:
     """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
     recombine: int = 5
     """Stage 3's first experiment: the rank-weighted mean of the best ``recombine`` points found
-    (CMA-ES's weights), before CMA-ES starts at the best point (0 or 1: none; calib.staged)."""
+    (CMA-ES's weights), before CMA-ES starts at the best point (0 or 1: none; calib.staged).
+    Measured on fresh plants, against none: Rosenbrock (40 plants) median Psi at 20 experiments
+    0.0645 % -> 0.0483 %, paired better at 15 and 20; the curved family (30 plants) paired
+    better at 10 to 50 on 28 or more of 30 plants from 20 on."""
 
     def __post_init__(self) -> None:
         if self.budget < 1:
