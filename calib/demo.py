@@ -7,8 +7,8 @@ report.
 The demo's guarantee is at a level that fits its size: alpha = 0.4, delta = 0.1 needs m = 10
 validation plants (calib.bounds.minimum_validation_size), where the paper's alpha = 0.1, delta =
 0.05 needs 185, more than a demo of ten minutes can run. The sizes are set by that budget: on 2
-cores the sweep costs about 280 s (0.5 CPU-s per 10 s experiment), and a validation plant 60
-experiments of about 0.6 CPU-s (GLIS in x warm-started at theta_o, 30 more per plant, is left to
+cores the sweep of 640 experiments of 8 s costs about 200 s, and a validation plant 60
+experiments of about 0.5 CPU-s (GLIS in x warm-started at theta_o, 30 more per plant, is left to
 ``calib validate --method glis-warm``). Every stage writes a run directory under ``out``; running
 the demo again in the same directory resumes where it stopped.
 """
@@ -30,13 +30,15 @@ class DemoSettings:
 
     train_plants: int = 10
     """Training plants of the meta-dataset."""
-    train_budget: int = 80
-    """Closed-loop experiments per training plant (GLIS, as the authors); 80 rather than 100 pays
-    for the start selection within the demo's 10 minutes."""
+    train_budget: int = 64
+    """Closed-loop experiments per training plant (GLIS, as the authors); 64 rather than 100 pays
+    for the transfer pass and the start selection within the demo's 10 minutes."""
     transfer: bool = True
     """Then try every training plant's best point on the other plants (calib.dataset.transfer)."""
-    T_exp: float = 10.0
-    """Length of one experiment, s (the paper: 40 s)."""
+    T_exp: float = 8.0
+    """Length of one experiment, s (the paper: 40 s). With 10 s and 80 experiments per training
+    plant the demo took 12 min 45 s on a quiet 2-core machine of this workplace (9 min 37 s on
+    an earlier, faster one)."""
     latent_dim: int = 3
     """Latent dimension n_z of the autoencoder."""
     lam: float = 0.5
