@@ -30,8 +30,8 @@ class DemoSettings:
 
     train_plants: int = 10
     """Training plants of the meta-dataset."""
-    train_budget: int = 64
-    """Closed-loop experiments per training plant (GLIS, as the authors); 64 rather than 100 pays
+    train_budget: int = 56
+    """Closed-loop experiments per training plant (GLIS, as the authors); 56 rather than 100 pays
     for the transfer pass and the start selection within the demo's 10 minutes."""
     transfer: bool = True
     """Then try every training plant's best point on the other plants (calib.dataset.transfer)."""
@@ -45,7 +45,7 @@ class DemoSettings:
     """Rank weight lambda of the autoencoder loss (the paper's MPC value)."""
     epochs: int = 1500
     """Autoencoder epoch cap (early stopping usually ends sooner)."""
-    start_plants: int = 3
+    start_plants: int = 2
     """Selection plants on which the model chooses how Meta-GLIS starts (calib.start)."""
     test_plants: int = 10
     """New plants calibrated by every method (m of the bound: at least
