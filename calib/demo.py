@@ -6,9 +6,9 @@ report.
 
 The demo's guarantee is at a level that fits its size: alpha = 0.4, delta = 0.1 needs m = 10
 validation plants (calib.bounds.minimum_validation_size), where the paper's alpha = 0.1, delta =
-0.05 needs 185, more than a demo of ten minutes can run. The sizes are set by that budget: on 2
-cores the sweep of 640 experiments of 8 s costs about 200 s, and a validation plant 60
-experiments of about 0.5 CPU-s (GLIS in x warm-started at theta_o, 30 more per plant, is left to
+0.05 needs 185, more than a demo of ten minutes can run. The sizes are set by that budget. On a
+quiet 2-core machine (8 min 55 s in all): the sweep of 560 experiments of 8 s 195 s, the
+transfer pass 26 s, the start selection 55 s, the validation's 10 plants of 60 experiments 248 s (GLIS in x warm-started at theta_o, 30 more per plant, is left to
 ``calib validate --method glis-warm``). Every stage writes a run directory under ``out``; running
 the demo again in the same directory resumes where it stopped.
 """
@@ -36,9 +36,10 @@ class DemoSettings:
     transfer: bool = True
     """Then try every training plant's best point on the other plants (calib.dataset.transfer)."""
     T_exp: float = 8.0
-    """Length of one experiment, s (the paper: 40 s). With 10 s and 80 experiments per training
-    plant the demo took 12 min 45 s on a quiet 2-core machine of this workplace (9 min 37 s on
-    an earlier, faster one)."""
+    """Length of one experiment, s (the paper: 40 s). With 10 s, 80 experiments per training
+    plant and 3 selection plants the demo took 12 min 45 s on a quiet 2-core machine of this
+    workplace (9 min 37 s on an earlier, faster one); a validation plant's good controllers run
+    the whole experiment, so its length sets the validation's time (334 s at 10 s, 250 s at 8 s)."""
     latent_dim: int = 3
     """Latent dimension n_z of the autoencoder."""
     lam: float = 0.5
