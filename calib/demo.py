@@ -8,8 +8,9 @@ The demo's guarantee is at a level that fits its size: alpha = 0.4, delta = 0.1 
 validation plants (calib.bounds.minimum_validation_size), where the paper's alpha = 0.1, delta =
 0.05 needs 185, more than a demo of ten minutes can run. The sizes are set by that budget. On a
 quiet 2-core machine (8 min 55 s in all): the sweep of 560 experiments of 8 s 195 s, the
-transfer pass 26 s, the start selection 55 s, the validation's 10 plants of 60 experiments 248 s (GLIS in x warm-started at theta_o, 30 more per plant, is left to
-``calib validate --method glis-warm``). Every stage writes a run directory under ``out``; running
+transfer pass 26 s, the start selection 55 s, the validation's 10 plants of 60 experiments
+248 s (GLIS in x warm-started at theta_o, 30 more per plant, is left to ``calib validate
+--method glis-warm``). Every stage writes a run directory under ``out``; running
 the demo again in the same directory resumes where it stopped.
 """
 
