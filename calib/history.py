@@ -159,12 +159,7 @@ class ExperimentLog:
     def record(self, x: np.ndarray, outcome: Outcome) -> None:
         if self.path is None:
             return
-        try:
-            line = json.dumps(outcome_entry(x, outcome), sort_keys=True).encode() + b"\n"
-        except (TypeError, ValueError):
-            # An extra JSON cannot hold (bytes, a complex number): the run goes on, unlogged from here.
-            self.path = None
-            return
+        line = json.dumps(outcome_entry(x, outcome), sort_keys=True).encode() + b"\n"
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "ab") as fh:

@@ -366,7 +366,7 @@ class StagedMetaGLIS(AskTellOptimizer):
             return None
         X = self.history.X[ok][np.argsort(self.history.raw[ok], kind="stable")[:mu]]
         x = recombination(X)
-        return None if (np.abs(self.history.X - x).max(axis=1) == 0).any() else x
+        return None if (self.history.X == x).all(axis=1).any() else x
 
     def _start_local(self) -> None:
         from calib.optim import make_optimizer

@@ -194,13 +194,13 @@ def test_extras_a_table_and_a_log_cannot_hold_alike_are_not_kept_and_the_log_rep
         def evaluate(self, x, theta, seed=0):
             out = super().evaluate(x, theta, seed)
             if isinstance(out, Evaluation) and out.ok:
-                return Evaluation(out.value, True, "", {"tag": b"raw", "z": 1j, "n": np.int64(3), "s": "a", "b": True})
+                return Evaluation(out.value, True, "", {"tag": b"raw", "z": 1j, "n": np.int64(3), "s": "a", "b": True, 3: 1.5})
             return out
 
     path = tmp_path / "log.jsonl"
     result = ExperimentLog(path).drive(_glis(), Odd(), np.array([0.5]), 8)
     kept = {k for e in result.extra.values() for k in e if k.startswith("info.")}
-    assert kept >= {"info.n", "info.s", "info.b"} and not kept & {"info.tag", "info.z"}
+    assert kept >= {"info.n", "info.s", "info.b", "info.3"} and not kept & {"info.tag", "info.z"}
     assert len(path.read_text().splitlines()) == 1 + 8  # every experiment logged
     counting = Counting()
     again = ExperimentLog(path).drive(_glis(), counting, np.array([0.5]), 8)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset.store import INFLIGHT, RunStore, part_name, transfer_name
+from calib.dataset.store import RunStore, logged_experiments, part_name, transfer_name
 from calib.errors import DataError
 from calib.manifest import Manifest, read_manifest
 
@@ -128,21 +128,10 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         "sessions": len(sessions),
         "worker_deaths": sum(1 for e in entries if e.get("event") == "worker_died"),
         "interrupted_plants": sum(1 for e in entries if e.get("event") == "interrupted"),
-        "inflight": _inflight(Path(run_dir), pending),
+        "inflight": logged_experiments(run_dir, pending),
         "transfer": manifest.get("transfer"),
         "transfer_plants": len(transfers),
         "transfer_experiments": int(sum(e.get("evaluations", 0) for e in transfers.values())),
         "transfer_failed_experiments": int(sum(e.get("failed_evaluations", 0) for e in transfers.values())),
     }
 
-
-def _inflight(run_dir: Path, pending: list[int]) -> dict[int, int]:
-    """Experiments logged by each pending plant a stopped session left in flight (the next run replays them)."""
-    from calib.history import ExperimentLog
-
-    out = {}
-    for instance in pending:
-        logged = len(ExperimentLog.peek(run_dir / INFLIGHT / f"plant-{int(instance):06d}.jsonl"))
-        if logged:
-            out[int(instance)] = logged
-    return out

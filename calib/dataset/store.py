@@ -25,7 +25,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 from calib.errors import DataError
 from calib.manifest import MANIFEST, DirLock, read_manifest, temp_file, write_manifest
@@ -39,6 +39,20 @@ INFLIGHT = ".inflight"
 
 COMPARED = ("problem", "plan", "settings", "seeds")
 """Manifest sections that must match for a run directory to be resumed."""
+
+
+def plant_log(run_dir: str | Path, instance: int) -> Path:
+    """Where a sweep plant in flight logs each experiment as it ends (calib.history.ExperimentLog)."""
+    return Path(run_dir) / INFLIGHT / f"plant-{int(instance):06d}.jsonl"
+
+
+def logged_experiments(run_dir: str | Path, instances: Iterable[int]) -> dict[int, int]:
+    """Experiments logged by each of ``instances`` that a stopped session left in flight (the next
+    run replays them); plants with none are left out."""
+    from calib.history import ExperimentLog
+
+    counts = {int(i): len(ExperimentLog.peek(plant_log(run_dir, i))) for i in instances}
+    return {i: n for i, n in counts.items() if n}
 
 
 def part_name(instance: int) -> str:

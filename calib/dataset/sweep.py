@@ -14,11 +14,10 @@ from typing import Any, Callable, Mapping
 
 from calib.dataset.executors import Crash, make_executor
 from calib.dataset.plan import PLAN_KINDS, SweepPlan, make_plan
-from calib.dataset.store import INFLIGHT, RunStore
+from calib.dataset.store import RunStore, logged_experiments, plant_log
 from calib.dataset.task import PlantResult, PlantTask, failed_plant_rows
 from calib.optim.registry import OPTIMIZERS
 from calib.errors import ConfigError
-from calib.history import ExperimentLog
 
 
 @dataclass(frozen=True)
@@ -208,7 +207,7 @@ def run_sweep(
             PlantTask(int(i), tuple(float(v) for v in theta), spec, settings.optimizer, int(settings.budget),
                       settings.keep, int(settings.keep_failures), settings.decimals, int(seed),
                       dict(settings.optimizer_options), str(live / f"plant-{int(i)}"),
-                      str(store.run_dir / INFLIGHT / f"plant-{int(i):06d}.jsonl"))
+                      str(plant_log(store.run_dir, i)))
             for i, theta in zip(sweep_plan.instances, sweep_plan.theta)
             if int(i) not in finished
         ]
@@ -230,7 +229,7 @@ def run_sweep(
         failed_evaluations = replayed = 0
         # What earlier sessions logged of the plants they left in flight counts as done from the
         # start, and never towards this session's rate.
-        logged = {t.instance: len(ExperimentLog.peek(t.log_file)) for t in tasks if Path(t.log_file).is_file()}
+        logged = logged_experiments(store.run_dir, [t.instance for t in tasks])
         state.logged = sum(logged.values())
         if progress:
             progress(state)

@@ -116,13 +116,13 @@ def experiment(call: Callable[[], Any], retries: int = RETRIES) -> Outcome:
         except Exception as err:  # noqa: BLE001 - a failed experiment is data, with its reason
             return Outcome(math.nan, False, f"{type(err).__name__}: {err}", {}, time.perf_counter() - t0, attempts)
         raw, ok, reason = as_outcome(value)
-        info = {k: v for k, v in dict(getattr(value, "info", None) or {}).items() if isinstance(v, _INFO_TYPES)}
+        info = {str(k): v for k, v in dict(getattr(value, "info", None) or {}).items() if isinstance(v, _INFO_TYPES)}
         return Outcome(raw, ok, reason, info, time.perf_counter() - t0, attempts)
 
 
 _INFO_TYPES = (str, bool, int, float, np.bool_, np.integer, np.floating)
-"""The extras an experiment keeps: what a history table, a JSON log and a resumed run all hold
-alike (bytes or a complex number would come back from a log as something else)."""
+"""The extras an experiment keeps, under string keys: what a history table, a JSON log and a
+resumed run all hold alike (bytes or a complex number would come back from a log as something else)."""
 
 
 def _replayed(x: np.ndarray, recorded: tuple[np.ndarray, Outcome], i: int) -> Outcome:
