@@ -85,6 +85,9 @@ class Protocol:
     """Selection plants on which each model chooses how Meta-GLIS starts (calib.start; 0: none)."""
     transfer_nearest: int | None = None
     """Plants whose best points each plant tries in the transfer pass (None: every other plant)."""
+    refine: int = 0
+    """Experiments per training plant of the refine pass (calib.dataset.refine), run with the
+    Meta-GLIS of a first autoencoder (``model-first``) before the embeddings; 0: none."""
 
 
 ROSENBROCK_PAPER = Protocol(
@@ -188,16 +191,18 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 
-def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None = None, progress: Any = None) -> Path:
+def _model(dataset: Path, out: Path, kind: str, p: Protocol, workers: int | None = None, progress: Any = None,
+           start_plants: int | None = None) -> Path:
     from calib.embed.fit import model_is_current
     from calib.pipeline import finish_model_start, train
 
     # Only the autoencoder, the protocol's subject, chooses its start: the other latent spaces
     # are compared by their latent search alone, so their start selection (an hour on the
     # medium cart-pole) would be spent for nothing.
-    start_plants = p.start_plants if kind == "autoencoder" else 0
+    if start_plants is None:
+        start_plants = p.start_plants if kind == "autoencoder" else 0
     tick = _stage(progress, "start selection experiments") if start_plants else None
-    # A model fitted before the dataset's transfer pass is refitted (a validation of the old
+    # A model fitted before the dataset's transfer or refine pass is refitted (a validation of the old
     # model then refuses to resume).
     if model_is_current(out, dataset):
         finish_model_start(out, dataset, plants=start_plants, workers=workers, progress=tick)
@@ -297,6 +302,16 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
         log(f"[1/4] transfer pass: each plant tries the best point of {others}")
         transfer_optima(out / "dataset", nearest=p.transfer_nearest, workers=workers, scheduler=scheduler,
                         dask_workers=dask_workers, progress=_stage(progress, "transfer experiments"))
+    if p.refine:
+        from calib.dataset.refine import refine_optima
+
+        log(f"[1/4] refine pass: each plant runs a first model's Meta-GLIS for {p.refine} experiments")
+        first = out / "model-first"
+        # Fitted once: the pass records its fit, and a refit would not match it on a resume.
+        if not (first / "model.json").is_file():
+            _model(out / "dataset", first, "autoencoder", p, workers, start_plants=0)
+        refine_optima(out / "dataset", first, budget=p.refine, workers=workers, scheduler=scheduler,
+                      dask_workers=dask_workers, progress=_stage(progress, "refine experiments"))
     kinds = ["autoencoder"] + sorted({e.partition("=")[2] for e in p.latent_searches} - {"autoencoder"})
     log(f"[2/4] embeddings with n_z = {p.latent_dim}: {', '.join(kinds)}")
     models = {k: _model(out / "dataset", out / f"model-{k}", k, p, workers, progress) for k in kinds}

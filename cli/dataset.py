@@ -7,6 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from calib.dataset.passes import summary_line
 from calib_cli.common import progress_bar, user_errors
 
 app = typer.Typer(
@@ -150,6 +151,10 @@ def info(
         typer.echo(f"transfer pass ({'every other plant' if nearest is None else f'{nearest} nearest plants'}): "
                    f"{s['transfer_plants']}/{s['done']} plants, {s['transfer_experiments']} experiments "
                    f"({s['transfer_failed_experiments']} failed)")
+    if s["refine"] is not None:
+        typer.echo(f"refine pass (Meta-GLIS of {s['refine'].get('model')}, {s['refine'].get('budget')} experiments a plant): "
+                   f"{s['refine_plants']}/{s['done']} plants, {s['refine_experiments']} experiments "
+                   f"({s['refine_failed_experiments']} failed)")
     for reason, count in sorted(s["experiment_failures"].items(), key=lambda kv: -kv[1])[:10]:
         typer.echo(f"  failed experiments, {count} x: {reason}")
     if s["best_summary"]:
@@ -193,9 +198,35 @@ def transfer(
 
         summary = transfer_optima(run_dir, nearest=nearest, workers=workers, scheduler=scheduler,
                                   dask_workers=dask_workers, progress=show)
-    improved = f"{summary.improved} plant" + ("s" if summary.improved != 1 else "")
-    typer.echo(
-        f"transfer pass of {run_dir}: {summary.plants} plants ({summary.resumed} from earlier runs), "
-        f"{summary.evaluations} experiments ({summary.failed_evaluations} failed) in {summary.seconds:.1f} s; "
-        f"{improved} found a better point than their own search"
-    )
+    typer.echo(summary_line("transfer", run_dir, summary, "found a better point than their own search"))
+
+
+@app.command()
+@user_errors
+def refine(
+    run_dir: Annotated[Path, typer.Argument(help="Run directory of a finished sweep (after its transfer pass, if any).")],
+    model: Annotated[Path, typer.Argument(help="Model directory fitted on this dataset (calib train).")],
+    budget: Annotated[int, typer.Option(help="Meta-GLIS experiments per plant.")] = 30,
+    workers: Annotated[Optional[int], typer.Option(help="Local worker processes (default: all cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(help="Run on an existing Dask cluster at this address, e.g. tcp://host:8786.")] = None,
+    dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many worker processes.")] = None,
+) -> None:
+    """Run the model's Meta-GLIS on every plant of its own dataset and keep what improves their K best.
+
+    A Meta-GLIS trained on short per-plant searches often finds better points on a plant in a
+    few experiments than the plant's own search did. Each plant searches with the other plants'
+    stored optima; fit the model again (calib train) on the refined dataset afterwards. Re-run
+    the same command to resume.
+    """
+    from calib.dataset.refine import refine_optima
+
+    with progress_bar() as bar:
+        task = bar.add_task("refine experiments", total=None, status="")
+
+        def show(done: int, total: int) -> None:
+            bar.update(task, total=total, completed=done, status="")
+
+        summary = refine_optima(run_dir, model, budget=budget, workers=workers, scheduler=scheduler,
+                                dask_workers=dask_workers, progress=show)
+    typer.echo(summary_line("refine", run_dir, summary, "found a better point than they had stored"))
+    typer.echo(f"fit the model again on the refined dataset: calib train {run_dir} -o MODEL")

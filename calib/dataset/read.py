@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset.store import RunStore, logged_experiments, part_name, transfer_name
+from calib.dataset.store import PASSES, RunStore, logged_experiments, part_name, pass_name
 from calib.errors import DataError
 from calib.manifest import Manifest, read_manifest
 
-def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include_transfer: bool = True):
+def load_dataset(run_dir: str | Path, *, require_complete: bool = False, passes: tuple[str, ...] = PASSES):
     """The dataset of a sweep as one DataFrame, one row per stored point.
 
     Columns: ``instance``, ``theta.<name>``..., ``x.<name>``..., ``f``, ``rank`` (0 = best ok point
@@ -21,10 +21,10 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include
     by instance then rank. Only finished plants are included; with ``require_complete`` a sweep
     with pending plants is an error.
 
-    A plant with a transfer part (:mod:`calib.dataset.transfer`) is ranked over its own and its
-    transferred experiments together, keeping the sweep's K best ok points (then every failure);
-    ``info.from_plant`` names the plant a transferred point came from. ``include_transfer=False``
-    reads the sweep's own rows only.
+    A plant with a transfer part (:mod:`calib.dataset.transfer`) or a refine part
+    (:mod:`calib.dataset.refine`) is ranked over its own and those experiments together, keeping
+    the sweep's K best ok points (then every failure); ``info.from_plant`` names the plant a
+    transferred point came from. ``passes`` names the passes read (``()``: the sweep's own rows).
     """
     import pandas as pd
 
@@ -36,13 +36,15 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False, include
         if len(finished) < total:
             raise DataError(f"{run_dir} holds {len(finished)} of {total} plants; run the sweep command again to finish it")
     names = _names(manifest)
-    transferred = store.finished_transfers() if include_transfer else {}
+    done = {kind: store.finished_pass(kind) for kind in passes}
     keep = int(manifest.settings.get("keep", 0)) or None
     frames = []
     for instance in sorted(finished):
         frame = _read_part(store.parts / part_name(instance), instance)
-        if instance in transferred:
-            frame = _rank_with_transfer(frame, _read_part(store.parts / transfer_name(instance), instance), keep)
+        extra = [_read_part(store.parts / pass_name(kind, instance), instance)
+                 for kind in passes if instance in done[kind]]
+        if extra:
+            frame = _rank_with_passes(frame, extra, keep)
         frames.append(frame)
     if not frames:
         columns = ["instance", *[f"theta.{n}" for n in names["theta"]], *[f"x.{n}" for n in names["x"]],
@@ -61,12 +63,12 @@ def _read_part(path: Path, instance: int):
         raise DataError(f"part of plant {instance} in {path.parent} cannot be read: {exc}") from None
 
 
-def _rank_with_transfer(own, transfer, keep: int | None):
-    """One plant's rows ranked over its own and its transferred experiments: the ``keep`` best ok
+def _rank_with_passes(own, extra: list, keep: int | None):
+    """One plant's rows ranked over its own and its passes' experiments: the ``keep`` best ok
     points (ties to its own, then to earlier rows), then every failure in stored order."""
     import pandas as pd
 
-    rows = pd.concat([own, transfer], ignore_index=True)
+    rows = pd.concat([own, *extra], ignore_index=True)
     ok = rows["ok"].astype(bool).to_numpy()
     good = rows[ok].sort_values("f", kind="stable").head(keep)
     ranked = pd.concat([good, rows[~ok]], ignore_index=True)
@@ -100,7 +102,8 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         best = {int(k): float(v) for k, v in ok.groupby("instance")["f"].min().items()}
     sessions = [e for e in entries if e.get("event") == "session"]
     values = np.array(list(best.values())) if best else np.empty(0)
-    transfers = store.finished_transfers()
+    transfers = store.finished_pass("transfer")
+    refines = store.finished_pass("refine")
     return {
         "run_dir": str(run_dir),
         "problem": manifest.problem.get("name", "?"),
@@ -133,5 +136,9 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         "transfer_plants": len(transfers),
         "transfer_experiments": int(sum(e.get("evaluations", 0) for e in transfers.values())),
         "transfer_failed_experiments": int(sum(e.get("failed_evaluations", 0) for e in transfers.values())),
+        "refine": manifest.get("refine"),
+        "refine_plants": len(refines),
+        "refine_experiments": int(sum(e.get("evaluations", 0) for e in refines.values())),
+        "refine_failed_experiments": int(sum(e.get("failed_evaluations", 0) for e in refines.values())),
     }
 

@@ -6,6 +6,7 @@ Layout::
     RUN_DIR/plan.parquet         instance, theta.<name> of every planned plant
     RUN_DIR/parts/plant-000042.parquet   rows of one finished plant
     RUN_DIR/parts/transfer-000042.parquet   its transferred experiments (calib.dataset.transfer)
+    RUN_DIR/parts/refine-000042.parquet     its refine experiments (calib.dataset.refine)
     RUN_DIR/journal.jsonl        one line per finished plant (and per session)
     RUN_DIR/.inflight/           the experiments of plants in flight (calib.history.ExperimentLog),
                                  removed as each plant's part is written
@@ -59,8 +60,13 @@ def part_name(instance: int) -> str:
     return f"plant-{int(instance):06d}.parquet"
 
 
-def transfer_name(instance: int) -> str:
-    return f"transfer-{int(instance):06d}.parquet"
+PASSES = ("transfer", "refine")
+"""The passes over a finished sweep that add experiments to its plants, in the order they run:
+each plant's rows of a pass are one part, ``<pass>-000042.parquet``, and one journal event."""
+
+
+def pass_name(kind: str, instance: int) -> str:
+    return f"{kind}-{int(instance):06d}.parquet"
 
 
 def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -225,10 +231,10 @@ class RunStore:
                 out[int(entry["instance"])] = entry
         return out
 
-    def finished_transfers(self) -> dict[int, dict[str, Any]]:
-        """Journal entries of plants whose transfer part exists, by plant id."""
+    def finished_pass(self, kind: str) -> dict[int, dict[str, Any]]:
+        """Journal entries of plants whose part of pass ``kind`` ('transfer', 'refine') exists, by plant id."""
         return {int(e["instance"]): e for e in self.entries()
-                if e.get("event") == "transfer" and (self.parts / transfer_name(e["instance"])).is_file()}
+                if e.get("event") == kind and (self.parts / pass_name(kind, e["instance"])).is_file()}
 
     def append(self, entry: Mapping[str, Any]) -> None:
         line = json.dumps(dict(entry), sort_keys=True, default=str)
@@ -291,8 +297,8 @@ class RunStore:
             }
         )
 
-    def record_transfer(self, instance: int, rows: Any, *, failed: int, seconds: float) -> None:
-        self.write_part(instance, rows, transfer_name(instance))
-        self.append({"event": "transfer", "instance": int(instance), "evaluations": int(len(rows)),
+    def record_pass(self, kind: str, instance: int, rows: Any, *, failed: int, seconds: float) -> None:
+        self.write_part(instance, rows, pass_name(kind, instance))
+        self.append({"event": kind, "instance": int(instance), "evaluations": int(len(rows)),
                      "failed_evaluations": int(failed), "seconds": round(float(seconds), 4),
                      "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

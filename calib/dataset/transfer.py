@@ -22,9 +22,9 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from calib.dataset.executors import Crash, run_tasks
+from calib.dataset.passes import PassResult, PassSummary, pass_log, require_finished_sweep, run_pass
 from calib.dataset.plan import plant_seeds
-from calib.dataset.store import INFLIGHT, RunStore
+from calib.dataset.store import RunStore
 from calib.errors import ConfigError, DataError
 from calib.manifest import MANIFEST, read_manifest, write_json
 
@@ -51,28 +51,12 @@ class TransferTask:
     log_file: str = ""
     """Where the worker logs each experiment as it ends, and from which a rerun resumes the plant."""
 
-
-@dataclass
-class TransferSummary:
-    run_dir: Path
-    plants: int
-    """Plants with a transfer part (this session's and earlier ones)."""
-    resumed: int
-    evaluations: int
-    """Experiments run in this session."""
-    failed_evaluations: int
-    improved: int
-    """Plants (of this session) whose best value the transfer lowered."""
-    seconds: float
+    @property
+    def experiments(self) -> int:
+        return len(self.X)
 
 
-@dataclass
-class TransferResult:
-    rows: Any  # pandas.DataFrame in the dataset row format
-    seconds: float
-
-
-def run_transfer(task: TransferTask) -> TransferResult:
+def run_transfer(task: TransferTask) -> PassResult:
     """Evaluate one plant's transferred points (executed in a worker process)."""
     from calib.dataset.task import Heartbeat, failed_plant_rows, log_rows
     from calib.history import ExperimentLog
@@ -94,11 +78,7 @@ def run_transfer(task: TransferTask) -> TransferResult:
         rows = failed_plant_rows(family, task, "").iloc[:0]
     rows["info.eval"] += task.first_eval  # numbered after the plant's sweep experiments
     rows[SOURCE] = np.asarray(task.sources, dtype=np.int64)
-    return TransferResult(rows, time.perf_counter() - started)
-
-
-def _instance(task: TransferTask) -> int:
-    return task.instance
+    return PassResult(rows, time.perf_counter() - started)
 
 
 def transfer_optima(
@@ -109,7 +89,7 @@ def transfer_optima(
     scheduler: str | None = None,
     dask_workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
-) -> TransferSummary:
+) -> PassSummary:
     """Run (or resume) the transfer pass of a finished sweep in ``run_dir``.
 
     Every plant with a result tries the best stored point of each other such plant, or of its
@@ -130,18 +110,12 @@ def transfer_optima(
         store.unlock()
 
 
-def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_workers, progress) -> TransferSummary:
+def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_workers, progress) -> PassSummary:
     from calib.dataset.read import load_dataset
     from calib.dataset.select import distinct_in_order
     from calib.problems import cached_family
 
-    finished = store.finished()
-    planned = int(manifest.section("plan").get("n", len(finished)))
-    if len(finished) < planned:
-        raise DataError(
-            f"{run_dir} holds {len(finished)} of {planned} plants; finish the sweep (run its command again) "
-            "before the transfer pass, which needs every plant's best point"
-        )
+    require_finished_sweep(run_dir, manifest, store, "transfer")
     settings = {"nearest": nearest, "candidates": "best stored point of each other plant",
                 "seed": "each plant's sweep evaluation seed"}
     old = manifest.get("transfer")
@@ -151,7 +125,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
             f"nearest = {nearest}; use the same setting"
         )
     family = cached_family(manifest.spec)
-    data = load_dataset(run_dir, include_transfer=False)
+    data = load_dataset(run_dir, passes=())
     ok = data[data["ok"].astype(bool)]
     best = ok.sort_values(["instance", "rank"], kind="stable").groupby("instance", sort=True).head(1)
     ids = best["instance"].to_numpy(np.int64)
@@ -162,7 +136,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
     unit = family.theta_space.to_unit(thetas)
     settings_sweep = manifest.settings
     decimals = int(settings_sweep.get("decimals", 6))
-    done = store.finished_transfers()
+    done = store.finished_pass("transfer")
     live = store.progress_dir()
     tasks = []
     for row, instance in enumerate(ids):
@@ -181,45 +155,10 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
             int(instance), tuple(map(float, thetas[row])), dict(family.spec), int(manifest.seeds["sweep"]),
             int(settings_sweep.get("budget", 0)), tuple(int(ids[j]) for j in others),
             tuple(tuple(map(float, X_best[j])) for j in others), str(live / f"plant-{int(instance)}"),
-            str(run_dir / INFLIGHT / f"transfer-{int(instance):06d}.jsonl"),
+            pass_log(run_dir, "transfer", instance),
         ))
     if old is None:
         write_json(run_dir / MANIFEST, {**manifest, "transfer": settings})
     before = dict(zip(ids.tolist(), best["f"].to_numpy(float)))
-    started = time.perf_counter()
-    evaluations = failed = improved = 0
-    failed_plants: dict[int, str] = {}
-    count = len(done)
-    # Progress counts experiments (a cart-pole plant's transfer runs for minutes): finished plants
-    # count their points, plants in flight what their heartbeat file says.
-    total_experiments, finished_experiments = sum(len(t.X) for t in tasks), 0
-
-    def report() -> None:
-        if progress:
-            from calib.dataset.sweep import _running
-
-            progress(min(finished_experiments + _running(live), total_experiments), total_experiments)
-
-    report()
-    for task, outcome in run_tasks(tasks, run_transfer, _instance, workers=workers, scheduler=scheduler,
-                                   dask_workers=dask_workers, on_tick=report):
-        Path(task.progress_file).unlink(missing_ok=True)
-        finished_experiments += len(task.X)
-        if isinstance(outcome, Crash):
-            failed_plants[task.instance] = outcome.reason
-            continue
-        rows = outcome.rows
-        ok = rows["ok"].astype(bool)
-        store.record_transfer(task.instance, rows, failed=int((~ok).sum()), seconds=outcome.seconds)
-        Path(task.log_file).unlink(missing_ok=True)  # the part holds the plant's transfer now
-        count += 1
-        evaluations += len(rows)
-        failed += int((~ok).sum())
-        good = rows.loc[ok, "f"]
-        improved += int(len(good) > 0 and float(good.min()) < before[task.instance])
-        report()
-    if failed_plants:
-        listed = ", ".join(f"{k} ({v})" for k, v in sorted(failed_plants.items()))
-        raise DataError(f"the transfer pass failed for plant(s) {listed}; the others are saved: "
-                        "fix the cause and run the same command again to retry them")
-    return TransferSummary(run_dir, count, len(done), evaluations, failed, improved, time.perf_counter() - started)
+    return run_pass("transfer", store, tasks, run_transfer, len(done), before, sum(len(t.X) for t in tasks),
+                    workers=workers, scheduler=scheduler, dask_workers=dask_workers, progress=progress)

@@ -10,6 +10,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from calib.dataset.store import PASSES
 from calib.embed.autoencoder import Autoencoder, AutoencoderSettings, EpochCallback, rank_weights
 from calib.embed.base import FORMAT, FORMAT_VERSION, MODEL_JSON, Embedding, embedding_summary
 from calib.embed.data import read_dataset, x_columns
@@ -114,14 +115,15 @@ def reconstruction_report(emb: Embedding, frame: pd.DataFrame) -> dict[str, Any]
 
 
 def model_is_current(model_dir: str | Path, dataset_dir: str | Path) -> bool:
-    """Whether ``model_dir`` holds a model fitted on the dataset as it is now: a transfer pass run
-    since the fit changed the dataset's K best points (see calib.dataset.transfer)."""
+    """Whether ``model_dir`` holds a model fitted on the dataset as it is now: a transfer or refine
+    pass run since the fit changed the dataset's K best points (calib.dataset.transfer, .refine)."""
     from calib.manifest import read_manifest
 
     if not (Path(model_dir) / "model.json").is_file():
         return False
-    fitted = read_manifest(model_dir, "model").get("inputs", {}).get("dataset_transfer")
-    return fitted == read_manifest(dataset_dir, "dataset").get("transfer")
+    inputs = read_manifest(model_dir, "model").get("inputs", {})
+    dataset = read_manifest(dataset_dir, "dataset")
+    return all(inputs.get(f"dataset_{kind}") == dataset.get(kind) for kind in PASSES)
 
 
 def train_model(dataset_dir: str | Path, output_dir: str | Path, kind: str = "autoencoder",
@@ -137,7 +139,8 @@ def train_model(dataset_dir: str | Path, output_dir: str | Path, kind: str = "au
     report = reconstruction_report(emb, frame)
     emb.save(output_dir, problem=manifest.problem,
              inputs={"dataset_dir": str(Path(dataset_dir).resolve()),
-                     "dataset_created": manifest.get("created"), "dataset_transfer": manifest.get("transfer")},
+                     "dataset_created": manifest.get("created"),
+                     **{f"dataset_{kind}": manifest.get(kind) for kind in PASSES}},
              summary=report)
     save_view(output_dir, latent_view(emb, frame))
     return emb, report

@@ -95,3 +95,26 @@ def test_calibrate_uses_the_models_settings_and_says_what_is_guaranteed(dcmotor,
     again = runner.invoke(app, ["calibrate", str(dcmotor / "model"), "-o", str(tmp_path / "cal")])
     assert again.exit_code == 2 and "never overwritten" in again.output
     assert json.loads((tmp_path / "cal" / "result.json").read_text()) == saved
+
+
+def test_the_refine_pass_runs_on_a_toml_family_and_the_refit_model_learns_from_it(tmp_path):
+    ds, model = tmp_path / "dataset", tmp_path / "model"
+    _ok(["dataset", "--problem", str(TOML), "-n", "3", "--optimizer", "random", "--budget", "6", "-k", "6",
+         "--workers", "1", "-o", str(ds)])
+    train = ["train", str(ds), "--kind", "linear", "--latent-dim", "2", "--epochs", "30", "--restarts", "1",
+             "--calibration", "n_initial=2", "--calibration", "initial=lhs", "--start-plants", "0"]
+    _ok(train + ["-o", str(model)])
+    before = pd.read_parquet(sorted((ds / "parts").glob("plant-*"))[0])
+    out = _ok(["dataset", "refine", str(ds), str(model), "--budget", "3", "--workers", "1"])
+    assert "refine pass of" in out and "3 plants (0 from earlier runs), 9 experiments" in out
+    rows = pd.read_parquet(ds / "parts" / "refine-000000.parquet")
+    assert len(rows) == 3 and list(rows["info.eval"]) == [6, 7, 8] and rows["ok"].all()
+    assert set(rows.columns) >= set(before.columns)  # the TOML family's own variables and infos
+    info = _ok(["dataset", "info", str(ds)])
+    assert f"refine pass (Meta-GLIS of {model.resolve()}, 3 experiments a plant): 3/3 plants, 9 experiments" in info
+    # Another budget is refused in one line, before any experiment.
+    result = runner.invoke(app, ["dataset", "refine", str(ds), str(model), "--budget", "4"])
+    assert result.exit_code == 2 and "refine pass with other inputs (budget: 3 -> 4)" in result.output
+    _ok(train + ["-o", str(tmp_path / "refit")])
+    inputs = json.loads((tmp_path / "refit" / "manifest.json").read_text())["inputs"]
+    assert inputs["dataset_refine"]["budget"] == 3

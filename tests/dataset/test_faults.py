@@ -292,7 +292,7 @@ def test_transfer_pass_records_failed_experiments_and_retries_a_raising_plant(tm
     (tmp_path / "broken").write_text("")
     with pytest.raises(DataError, match=r"failed for plant\(s\) 3 \(worker process died"):
         transfer_optima(out, workers=2)
-    done = RunStore(out).finished_transfers()
+    done = RunStore(out).finished_pass("transfer")
     assert sorted(done) == [0, 1, 2]
     two = pd.read_parquet(out / "parts" / "transfer-000002.parquet").set_index("info.from_plant")
     high = best.loc[two.index, "x.x2"] > 0.3

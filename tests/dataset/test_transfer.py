@@ -53,7 +53,7 @@ def test_every_plant_tries_the_best_point_of_every_other_plant(swept):
     assert summary.improved == int((data.groupby("instance").f.min() < own.groupby("instance").f.min()).sum())
     assert summary.improved > 0
     assert data[SOURCE].notna().any()
-    raw = load_dataset(swept, include_transfer=False)
+    raw = load_dataset(swept, passes=())
     pd.testing.assert_frame_equal(raw, own)
 
     info = dataset_info(swept)

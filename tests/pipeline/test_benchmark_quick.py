@@ -76,6 +76,35 @@ def test_transfer_stage_feeds_the_embeddings_and_refits_older_models(tmp_path):
     assert load_dataset(out / "dataset")["info.from_plant"].notna().any()
 
 
+def test_refine_stage_runs_a_first_models_meta_glis_and_feeds_the_embeddings(tmp_path):
+    import json
+
+    tiny = replace(ROSENBROCK_QUICK, problem={"name": "rosenbrock", "options": {"n": 4}}, train_plants=5,
+                   train_budget=400, keep=20, epochs=20, test_plants=2, budget=4, glis_budget=4, reference_budget=200,
+                   budgets=(4,), methods=("stored",), latent_searches=(), transfer=True, refine=3, start_plants=0)
+    out = tmp_path / "bench"
+    labels = []
+
+    def progress(label, total):
+        labels.append(label)
+        return lambda done, total=None: None
+
+    run_protocol(tiny, out, workers=1, log=lambda s: None, progress=progress)
+    assert labels.index("transfer experiments") < labels.index("refine experiments") < labels.index("test-plant experiments")
+    record = json.loads((out / "dataset" / "manifest.json").read_text())["refine"]
+    assert record["model"] == str((out / "model-first").resolve()) and record["budget"] == 3
+    assert len(list((out / "dataset" / "parts").glob("refine-*.parquet"))) == 5
+    # The model the protocol compares is fitted on the refined dataset; the first model is not.
+    inputs = json.loads((out / "model-autoencoder" / "manifest.json").read_text())["inputs"]
+    assert inputs["dataset_refine"] == record
+    assert json.loads((out / "model-first" / "manifest.json").read_text())["inputs"]["dataset_refine"] is None
+    # A rerun resumes: the first model is not refitted (the pass records its fit) and nothing reruns.
+    first = (out / "model-first" / "model.json").read_text()
+    labels.clear()
+    run_protocol(tiny, out, workers=1, log=lambda s: None, progress=progress)
+    assert (out / "model-first" / "model.json").read_text() == first
+
+
 def test_a_second_benchmark_into_a_running_ones_directory_is_refused(tmp_path):
     from calib.errors import DataError
     from calib.manifest import DirLock
