@@ -145,6 +145,10 @@ CARTPOLE_MEDIUM = Protocol(
     # more experiments, 8 % of the sweep's), and Meta-GLIS reaches -0.219 (stored -0.181),
     # better than the stored optima on 10 of the 12 test plants.
     train_plants=24, train_optimizer="glis", train_budget=300, keep=100, transfer=True,
+    # Then each training plant runs 30 experiments of a first model's Meta-GLIS (720 more, 10 %
+    # of the sweep's): on Rosenbrock with unconverged training optima (DE 20,000, 150 plants)
+    # that took the latent Meta-GLIS on 40 new plants from 2.43 % to 1.31 % at 20 experiments.
+    refine=30,
     latent_dim=3, lam=0.5, epochs=3000,
     # 24 held-out plants (issue 17): the figures above are from 12. On the 24, Meta-GLIS (the
     # autoencoder's start, 'latent') reaches -0.243 at 30 (paper's Meta-GLIS -0.225, stored
@@ -159,8 +163,8 @@ CARTPOLE_MEDIUM = Protocol(
 """The MPC case study at 24 training and 24 held-out plants: several hours on this 2-core machine.
 Measured on it: the sweep 200-630 s a plant (24 plants, 2 workers), the transfer pass 19 min, the
 start selection (8 plants x 2 x 30 experiments) 57 min beside other work, about 6 CPU-s an
-experiment: near-optimal controllers run the whole 40 s with long horizons. The test stage
-(24 plants x 9 methods x 30) is about 6,500 such experiments."""
+experiment: near-optimal controllers run the whole 40 s with long horizons. The refine pass
+(24 plants x 30) is 720 such experiments, the test stage (24 plants x 9 methods x 30) about 6,500."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
                          bound_plants=300, transfer_nearest=24)
@@ -171,11 +175,12 @@ would give k* = m, the worst plant): for a Dask cluster (``calib benchmark cartp
 medium run's 0.53 CPU-s per experiment: sweep 100,000 experiments (14.7 CPU-h), test stage
 100 plants x 8 methods x 30 (3.3 CPU-h), bound 300 plants x 3 x 30 (3.8 CPU-h); the transfer
 pass tries the best points of the 24 nearest plants (as the medium protocol's 23 others), 4,800
-experiments of good controllers that run the whole 40 s (1.7 s each on a worker, 2.3 h): about
-24 CPU-h, 12 h on this 2-core machine, 25 min on 64 workers."""
+experiments of good controllers that run the whole 40 s (1.7 s each on a worker, 2.3 h), and the
+refine pass 200 x 30 = 6,000 more (2.8 h): about 27 CPU-h, 14 h on this 2-core machine, 30 min
+on 64 workers."""
 
 CARTPOLE_QUICK = replace(CARTPOLE_MEDIUM, problem={"name": "cartpole", "options": {"T_exp": 10.0, "c0": 5e-5, "c_it": 3e-8}},
-                         train_plants=8, train_budget=60, keep=60, test_plants=4, epochs=800, outside_plants=2)
+                         train_plants=8, train_budget=60, keep=60, refine=10, test_plants=4, epochs=800, outside_plants=2)
 
 PROTOCOLS: dict[str, Protocol] = {
     "cartpole": CARTPOLE_MEDIUM,

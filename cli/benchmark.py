@@ -56,7 +56,7 @@ def curved(
 @user_errors
 def cartpole(
     out: Annotated[Path, typer.Option("--out", "-o", help="Run directory (re-run the same command to resume).")] = Path("runs/bench-cartpole"),
-    size: Annotated[str, typer.Option(help="quick (minutes), medium (several hours on 2 cores: 24 training plants x 300 experiments and their transfer pass, 24 test plants, 40 s experiments) or paper (200 training, 100 test plants: use a Dask cluster).")] = "medium",
+    size: Annotated[str, typer.Option(help="quick (minutes), medium (several hours on 2 cores: 24 training plants x 300 experiments, their transfer and refine passes, 24 test plants, 40 s experiments) or paper (200 training, 100 test plants: use a Dask cluster).")] = "medium",
     workers: Annotated[int, typer.Option(help="Local worker processes (0: all cores).")] = 0,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address (tcp://host:8786) for the sweep and the validations.")] = None,
     dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many workers for the sweep and the validations.")] = None,
