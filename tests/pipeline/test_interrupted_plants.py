@@ -125,6 +125,35 @@ def test_a_transfer_pass_interrupted_mid_plant_replays_its_logged_experiments(fa
                                       b.drop(columns=[c for c in b if "seconds" in c]))
 
 
+def test_a_refine_pass_interrupted_mid_plant_replays_its_logged_experiments(family, tmp_path):
+    import shutil
+
+    from calib.dataset.refine import refine_optima
+    from calib.embed.fit import train_model
+
+    spec = family("refine")
+    run_sweep(spec, tmp_path / "whole", n=4, seed=0, workers=1, settings=SWEEP)
+    shutil.copytree(tmp_path / "whole", tmp_path / "cut")
+    for run in ("whole", "cut"):  # the same fit, of each copy
+        train_model(tmp_path / run, tmp_path / f"model-{run}", kind="pca", settings={"latent_dim": 1})
+    before = _calls(spec)
+    refine_optima(tmp_path / "whole", tmp_path / "model-whole", budget=6, workers=1)
+    assert _calls(spec) - before == 4 * 6
+    _stop_at(spec, _calls(spec) + 6 + 2)  # plant 0's refine finishes, plant 1's after 2 experiments
+    with pytest.raises(KeyboardInterrupt):
+        refine_optima(tmp_path / "cut", tmp_path / "model-cut", budget=6, workers=1)
+    assert len((tmp_path / "cut" / INFLIGHT / "refine-000001.jsonl").read_text().splitlines()) == 1 + 2
+    before = _calls(spec)
+    summary = refine_optima(tmp_path / "cut", tmp_path / "model-cut", budget=6, workers=1)
+    assert _calls(spec) - before == 4 * 6 - 6 - 2  # the 2 logged experiments are not run again
+    assert (summary.plants, summary.resumed) == (4, 1)
+    assert not list((tmp_path / "cut" / INFLIGHT).glob("refine-*"))
+    for i in range(4):
+        a, b = (pd.read_parquet(tmp_path / run / "parts" / f"refine-{i:06d}.parquet") for run in ("whole", "cut"))
+        pd.testing.assert_frame_equal(a.drop(columns=[c for c in a if "seconds" in c]),
+                                      b.drop(columns=[c for c in b if "seconds" in c]))
+
+
 @pytest.fixture
 def model(family, tmp_path):
     return _model(family("train"), tmp_path)
