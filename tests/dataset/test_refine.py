@@ -135,3 +135,16 @@ def test_an_unfinished_sweep_is_refused(tmp_path):
     (ds / "parts" / part_name(1)).unlink()
     with pytest.raises(DataError, match="holds 3 of 4 plants; finish the sweep .* before the refine pass"):
         refine_optima(ds, model, budget=BUDGET, workers=1)
+
+
+def test_a_dask_cluster_gives_the_same_rows(swept, tmp_path):
+    import shutil
+
+    other = tmp_path / "copy"
+    shutil.copytree(swept, other)
+    refine_optima(swept, _model(swept, tmp_path / "m1"), budget=BUDGET, workers=1)
+    refine_optima(other, _model(other, tmp_path / "m2"), budget=BUDGET, dask_workers=2)
+    a, b = load_dataset(swept), load_dataset(other)
+    assert len(list((other / "parts").glob("refine-*"))) == 6
+    pd.testing.assert_frame_equal(a.drop(columns=[c for c in a if "seconds" in c]),
+                                  b.drop(columns=[c for c in b if "seconds" in c]))
