@@ -444,7 +444,9 @@ def family_protocol(problem: Mapping[str, Any], size: str = "small", **changes: 
     budget = int(sized["budget"])
     sized.setdefault("glis_budget", budget)
     sized.setdefault("reference_budget", budget)
-    base = replace(CARTPOLE_MEDIUM, problem=dict(problem), methods=("meta-glis-lhs", "stored"), latent_searches=(),
+    # No refine pass unless asked for (``refine=N``): it is measured on two families only, and
+    # mixed on the one whose training optima were nearer converged (README).
+    base = replace(CARTPOLE_MEDIUM, problem=dict(problem), methods=("meta-glis-lhs", "stored"), latent_searches=(), refine=0,
                    outside_plants=0, latent_dim=min(3, family.x_space.dim - 1),
                    budgets=tuple(b for b in (5, 10, 20, 30, 50, 100) if b < budget) + (budget,),
                    glis_n_initial=min(10, budget), n_initial=min(6, budget), train_options={"delta": 0.5, "eps": 0.5})

@@ -82,6 +82,7 @@ def family(
     test_plants: Annotated[Optional[int], typer.Option(min=1, help="Held-out test plants.")] = None,
     budget: Annotated[Optional[int], typer.Option(min=2, help="Experiments per test plant and method.")] = None,
     start_plants: Annotated[Optional[int], typer.Option(min=0, help="Selection plants on which the model chooses its start (default 8).")] = None,
+    refine: Annotated[int, typer.Option(min=0, help="Meta-GLIS experiments per training plant of the refine pass (calib dataset refine; default 0: none).")] = 0,
     workers: Annotated[int, typer.Option(help="Local worker processes (0: all cores).")] = 0,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address (tcp://host:8786) for the sweep and the validations.")] = None,
     dask_workers: Annotated[Optional[int], typer.Option(help="Start a local Dask cluster with this many workers.")] = None,
@@ -92,5 +93,5 @@ def family(
 
     spec = {"name": problem, "options": parse_options(problem_option)}
     p = family_protocol(spec, size, train_plants=train_plants, train_budget=train_budget, keep=train_budget,
-                        test_plants=test_plants, budget=budget, start_plants=start_plants)
+                        test_plants=test_plants, budget=budget, start_plants=start_plants, refine=refine)
     _run(p, out, workers, scheduler, dask_workers)

@@ -20,9 +20,13 @@ runner = CliRunner()
 def test_the_benchmark_runs_on_a_toml_family_and_resumes(tmp_path):
     out = tmp_path / "bench"
     args = ["benchmark", "family", "--problem", str(TOML), "-o", str(out), "--train-plants", "4", "--train-budget", "12",
-            "--test-plants", "3", "--budget", "6", "--start-plants", "2", "--workers", "2"]
+            "--test-plants", "3", "--budget", "6", "--start-plants", "2", "--refine", "3", "--workers", "2"]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
+    # The refine pass ran on the training plants and the compared model learned from it.
+    assert len(list((out / "dataset" / "parts").glob("refine-*.parquet"))) == 4
+    inputs = json.loads((out / "model-autoencoder" / "manifest.json").read_text())["inputs"]
+    assert inputs["dataset_refine"]["budget"] == 3 and inputs["dataset_refine"]["model"].endswith("model-first")
     assert "reference glis: mean best" in first.output
     table = json.loads((out / "results.json").read_text())
     assert set(table["methods"]) == {"meta-glis", "meta-glis-lhs", "stored"}
