@@ -176,7 +176,7 @@ medium run's 0.53 CPU-s per experiment: sweep 100,000 experiments (14.7 CPU-h), 
 100 plants x 8 methods x 30 (3.3 CPU-h), bound 300 plants x 3 x 30 (3.8 CPU-h); the transfer
 pass tries the best points of the 24 nearest plants (as the medium protocol's 23 others), 4,800
 experiments of good controllers that run the whole 40 s (1.7 s each on a worker, 2.3 h), and the
-refine pass 200 x 30 = 6,000 more (2.8 h): about 27 CPU-h, 14 h on this 2-core machine, 30 min
+refine pass 200 x 30 = 6,000 more (2.8 h): about 27 CPU-h, 14 h on this 2-core machine, 25 min
 on 64 workers."""
 
 CARTPOLE_QUICK = replace(CARTPOLE_MEDIUM, problem={"name": "cartpole", "options": {"T_exp": 10.0, "c0": 5e-5, "c_it": 3e-8}},

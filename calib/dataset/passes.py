@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from calib.dataset.executors import Crash, run_tasks
-from calib.dataset.store import INFLIGHT, RunStore
+from calib.dataset.store import RunStore
 from calib.errors import DataError
 from calib.manifest import Manifest
 
@@ -38,11 +38,6 @@ class PassSummary:
 class PassResult:
     rows: Any  # pandas.DataFrame in the dataset row format
     seconds: float
-
-
-def pass_log(run_dir: Path, kind: str, instance: int) -> str:
-    """Where a plant of pass ``kind`` in flight logs each experiment (calib.history.ExperimentLog)."""
-    return str(run_dir / INFLIGHT / f"{kind}-{int(instance):06d}.jsonl")
 
 
 def require_finished_sweep(run_dir: Path, manifest: Manifest, store: RunStore, kind: str) -> dict[int, Any]:
@@ -105,11 +100,7 @@ def _instance(task: Any) -> int:
     return task.instance
 
 
-def plants_text(n: int) -> str:
-    return f"{n} plant" + ("s" if n != 1 else "")
-
-
 def summary_line(kind: str, run_dir: Any, s: PassSummary, what: str) -> str:
     """The line ``calib dataset transfer`` / ``refine`` end with."""
     return (f"{kind} pass of {run_dir}: {s.plants} plants ({s.resumed} from earlier runs), {s.evaluations} "
-            f"experiments ({s.failed_evaluations} failed) in {s.seconds:.1f} s; {plants_text(s.improved)} {what}")
+            f"experiments ({s.failed_evaluations} failed) in {s.seconds:.1f} s; {s.improved} plant{'s' if s.improved != 1 else ''} {what}")

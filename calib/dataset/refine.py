@@ -17,14 +17,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from calib.dataset.passes import PassResult, PassSummary, pass_log, require_finished_sweep, run_pass
+from calib.dataset.passes import PassResult, PassSummary, require_finished_sweep, run_pass
 from calib.dataset.plan import plant_seeds
-from calib.dataset.store import RunStore
+from calib.dataset.store import RunStore, plant_log
 from calib.errors import ConfigError, DataError
 from calib.manifest import MANIFEST, read_manifest, write_json
 
@@ -58,13 +59,22 @@ class RefineTask:
         return int(self.settings["budget"])
 
 
-def _others(run_dir: str, instance: int, family: Any):
+@lru_cache(maxsize=2)
+def _start(run_dir: str, fit: str):
+    """The dataset as the refine pass started from it, read once per worker process: it does not
+    change during the pass (its own parts are not read), and the fit of a first model it was
+    fitted on keys it."""
+    from calib.dataset.read import load_dataset
+
+    return load_dataset(run_dir, passes=BEFORE)
+
+
+def _others(run_dir: str, fit: str, instance: int, family: Any):
     """The stored optima of every plant but ``instance`` and the plant's own ok rows, as the
     refine pass started from them."""
-    from calib.dataset.read import load_dataset
     from calib.stored import StoredOptima
 
-    df = load_dataset(run_dir, passes=BEFORE)
+    df = _start(run_dir, fit)
     own = df["instance"].to_numpy() == instance
     others = StoredOptima.from_dataset(df[~own], family.theta_space.names, family.x_space.names, family.theta_space)
     return others, df[own & df["ok"].astype(bool).to_numpy()]
@@ -105,7 +115,7 @@ def run_refine(task: RefineTask) -> PassResult:
     opt_seed, eval_seed = plant_seeds(task.sweep_seed, task.instance)
     settings = settings_from_mapping(MetaGLISSettings, {**task.settings, "seed": int(opt_seed)}, owner="meta-glis")
     embedding = load_embedding(task.model_dir)
-    stored, own = _others(task.run_dir, task.instance, family)
+    stored, own = _others(task.run_dir, task.fit, task.instance, family)
     known = own[[f"x.{n}" for n in family.x_space.names]].to_numpy(float)
     theta = np.asarray(task.theta, dtype=float)
     key = {k: v for k, v in asdict(task).items() if k not in ("progress_file", "log_file")}
@@ -194,7 +204,7 @@ def _refine(run_dir, model_dir, budget, manifest, store, workers, scheduler, das
             int(instance), tuple(map(float, thetas.loc[instance, theta_cols])), dict(family.spec),
             int(manifest.seeds["sweep"]), first, str(run_dir.resolve()), str(model_dir.resolve()), record["fit"],
             settings, int(sweep.get("decimals", 6)), str(live / f"plant-{int(instance)}"),
-            pass_log(run_dir, "refine", instance),
+            str(plant_log(run_dir, instance, "refine")),
         ))
     if old is None:
         write_json(run_dir / MANIFEST, {**manifest, "refine": record})

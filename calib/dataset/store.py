@@ -42,9 +42,10 @@ COMPARED = ("problem", "plan", "settings", "seeds")
 """Manifest sections that must match for a run directory to be resumed."""
 
 
-def plant_log(run_dir: str | Path, instance: int) -> Path:
-    """Where a sweep plant in flight logs each experiment as it ends (calib.history.ExperimentLog)."""
-    return Path(run_dir) / INFLIGHT / f"plant-{int(instance):06d}.jsonl"
+def plant_log(run_dir: str | Path, instance: int, kind: str = "plant") -> Path:
+    """Where a plant in flight logs each experiment as it ends (calib.history.ExperimentLog): in
+    the sweep (``kind`` 'plant') or in a pass over it (:data:`PASSES`)."""
+    return Path(run_dir) / INFLIGHT / f"{kind}-{int(instance):06d}.jsonl"
 
 
 def logged_experiments(run_dir: str | Path, instances: Iterable[int]) -> dict[int, int]:

@@ -22,9 +22,9 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from calib.dataset.passes import PassResult, PassSummary, pass_log, require_finished_sweep, run_pass
+from calib.dataset.passes import PassResult, PassSummary, require_finished_sweep, run_pass
 from calib.dataset.plan import plant_seeds
-from calib.dataset.store import RunStore
+from calib.dataset.store import RunStore, plant_log
 from calib.errors import ConfigError, DataError
 from calib.manifest import MANIFEST, read_manifest, write_json
 
@@ -155,7 +155,7 @@ def _transfer(run_dir, manifest, store, nearest, workers, scheduler, dask_worker
             int(instance), tuple(map(float, thetas[row])), dict(family.spec), int(manifest.seeds["sweep"]),
             int(settings_sweep.get("budget", 0)), tuple(int(ids[j]) for j in others),
             tuple(tuple(map(float, X_best[j])) for j in others), str(live / f"plant-{int(instance)}"),
-            pass_log(run_dir, "transfer", instance),
+            str(plant_log(run_dir, instance, "transfer")),
         ))
     if old is None:
         write_json(run_dir / MANIFEST, {**manifest, "transfer": settings})
