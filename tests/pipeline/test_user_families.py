@@ -91,13 +91,19 @@ def test_every_command_runs_on_an_fmu_calib_did_not_build(families, foreign_fmus
     options = [a for o in families.TIMING_OPTIONS for a in ("-p", o)]
     bench = tmp_path / "bench"
     _ok(["benchmark", "family", "--problem", toml, *options, "-o", bench, "--train-plants", 3, "--train-budget", 10,
-         "--test-plants", 2, "--budget", 5, "--start-plants", 1, "--workers", 2])
+         "--test-plants", 2, "--budget", 5, "--start-plants", 1, "--refine", 2, "--workers", 2])
     table = json.loads((bench / "results.json").read_text())
     assert set(table["methods"]) == {"meta-glis", "meta-glis-lhs", "stored"}
+    # The refine pass ran a first model's Meta-GLIS on each training plant of the foreign FMU,
+    # and the compared model was fitted after it.
+    refined = pd.concat(pd.read_parquet(p) for p in sorted((bench / "dataset" / "parts").glob("refine-*.parquet")))
+    assert refined["instance"].nunique() == 3 and len(refined) == 3 * 2 and refined["ok"].all()
+    inputs = json.loads((bench / "model-autoencoder" / "manifest.json").read_text())["inputs"]
+    assert inputs["dataset_refine"]["budget"] == 2 and inputs["dataset_refine"]["model"].endswith("model-first")
     traj = pd.read_parquet(bench / "test" / "trajectories.parquet")
     # The oscillator's own signals, not the cart-pole's.
     assert {"y", "s", "u"} <= set(traj.columns) and not {"p", "psi"} & set(traj.columns)
-    model = next(p for p in bench.iterdir() if p.name.startswith("model"))
+    model = bench / "model-autoencoder"
     # A budget below the model's n_initial (5) takes n_initial down to it, instead of a refusal.
     _ok(["calibrate", model, "-o", tmp_path / "cal", "--theta", "k=4.0", "--budget", 4])
     result = json.loads((tmp_path / "cal" / "result.json").read_text())
