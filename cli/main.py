@@ -7,6 +7,7 @@ happen inside the command functions so that ``calib --help`` stays fast.
 from __future__ import annotations
 
 import importlib
+import inspect
 
 import typer
 
@@ -40,6 +41,21 @@ _COMMANDS = [
 ]
 
 
+def _prose(doc: str | None) -> str | None:
+    """A docstring's paragraphs as single lines: typer's rich help keeps the source's line breaks,
+    which at another terminal width break sentences mid-line."""
+    if not doc:
+        return doc
+    return "\n\n".join(" ".join(p.split()) for p in inspect.cleandoc(doc).split("\n\n"))
+
+
+def _reflow(group: typer.Typer) -> None:
+    for info in group.registered_commands:
+        info.help = _prose(info.help or inspect.getdoc(info.callback))
+    for sub in group.registered_groups:
+        _reflow(sub.typer_instance)
+
+
 def _register() -> None:
     for module_name, attr, name in _COMMANDS:
         try:
@@ -53,6 +69,7 @@ def _register() -> None:
             app.add_typer(obj, name=name)
         else:
             app.command(name=name)(obj)
+    _reflow(app)
 
 
 _register()

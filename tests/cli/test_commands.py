@@ -76,3 +76,16 @@ def test_progress_lines_off_a_terminal_write_counts_in_full(capsys, monkeypatch)
     lines = capsys.readouterr().err.splitlines()
     assert lines[0] == "validation experiments: 0/100100000  1000 plants"
     assert lines[-1] == "validation experiments: 2.5/100100000  1000 plants"
+
+
+@pytest.mark.parametrize("path,cmd", ALL, ids=[" ".join(p) for p, _ in ALL])
+def test_help_paragraphs_fill_the_terminal_width(path, cmd):
+    # A docstring's own line breaks kept by the help would end lines early at a width other than
+    # the source's (e.g. "... better points on a" / "plant in a" at 80 columns).
+    result = runner.invoke(app, list(path) + ["--help"], terminal_width=80, env={"COLUMNS": "80"})
+    text = result.output.split("╭")[0]  # the usage and description, before the option boxes
+    lines = [line.rstrip() for line in text.splitlines()][2:]  # after the usage line
+    for line, after in zip(lines, lines[1:]):
+        if line.strip() and after.strip():  # the line is continued in its paragraph
+            next_word = after.split()[0]
+            assert len(line) + 1 + len(next_word) > 78, f"calib {' '.join(path)}: line ends early: {line!r}"
