@@ -148,6 +148,7 @@ CARTPOLE_MEDIUM = Protocol(
     # Then each training plant runs 30 experiments of a first model's Meta-GLIS (720 more, 10 %
     # of the sweep's): on Rosenbrock with unconverged training optima (DE 20,000, 150 plants)
     # that took the latent Meta-GLIS on 40 new plants from 2.43 % to 1.31 % at 20 experiments.
+    # Here it lowered the best point of 22 of the 24 plants, mean best J -0.255 -> -0.286.
     refine=30,
     latent_dim=3, lam=0.5, epochs=3000,
     # 24 held-out plants (issue 17): the figures above are from 12. On the 24, Meta-GLIS (the
