@@ -150,11 +150,11 @@ def info(
         nearest = s["transfer"].get("nearest")
         typer.echo(f"transfer pass ({'every other plant' if nearest is None else f'{nearest} nearest plants'}): "
                    f"{s['transfer_plants']}/{s['done']} plants, {s['transfer_experiments']} experiments "
-                   f"({s['transfer_failed_experiments']} failed)")
+                   f"({s['transfer_failed_experiments']} failed){_gain(s, 'transfer')}")
     if s["refine"] is not None:
         typer.echo(f"refine pass (Meta-GLIS of {s['refine'].get('model')}, {s['refine'].get('budget')} experiments a plant): "
                    f"{s['refine_plants']}/{s['done']} plants, {s['refine_experiments']} experiments "
-                   f"({s['refine_failed_experiments']} failed)")
+                   f"({s['refine_failed_experiments']} failed){_gain(s, 'refine')}")
     for reason, count in sorted(s["experiment_failures"].items(), key=lambda kv: -kv[1])[:10]:
         typer.echo(f"  failed experiments, {count} x: {reason}")
     if s["best_summary"]:
@@ -171,6 +171,14 @@ def info(
     if s["inflight"]:
         typer.echo(f"in flight when the last session stopped: {len(s['inflight'])} plant(s) with "
                    f"{sum(s['inflight'].values())} experiments logged; the same command replays them and goes on")
+
+
+def _gain(s: dict, kind: str) -> str:
+    g = s["pass_gains"].get(kind)
+    if not g:
+        return ""
+    return (f"; lowered the best point of {g['lowered']} plant{'s' if g['lowered'] != 1 else ''}, "
+            f"mean best {g['mean_before']:.6g} -> {g['mean_after']:.6g}")
 
 
 @app.command()

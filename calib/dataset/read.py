@@ -54,6 +54,32 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False, passes:
     return frame.sort_values(["instance", "rank"], kind="stable").reset_index(drop=True)
 
 
+def best_by_pass(run_dir: str | Path) -> dict[str, Any]:
+    """Each plant's best ok value after each stage the dataset went through: ``{"sweep": s,
+    "transfer": s, "refine": s}`` (pandas Series by instance), a pass present once it has run on
+    some plant, each stage over the sweep and every pass before it."""
+    store = RunStore(run_dir)
+    stages: dict[str, Any] = {}
+    for i, kind in enumerate(("sweep", *PASSES)):
+        if kind != "sweep" and not store.finished_pass(kind):
+            continue
+        data = load_dataset(run_dir, passes=PASSES[:i])
+        stages[kind] = data[data["ok"].astype(bool)].groupby("instance")["f"].min()
+    return stages
+
+
+def pass_gains(stages: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """For each pass of :func:`best_by_pass`: how many plants' best value it lowered, and the mean
+    best over the plants before and after it."""
+    gains = {}
+    names = list(stages)
+    for before, after in zip(names, names[1:]):
+        b, a = stages[before], stages[after]
+        common = a.index.intersection(b.index)
+        gains[after] = {"lowered": int((a[common] < b[common]).sum()), "mean_before": float(b[common].mean()), "mean_after": float(a[common].mean())}
+    return gains
+
+
 def _read_part(path: Path, instance: int):
     import pandas as pd
 
@@ -102,6 +128,7 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         best = {int(k): float(v) for k, v in ok.groupby("instance")["f"].min().items()}
     sessions = [e for e in entries if e.get("event") == "session"]
     values = np.array(list(best.values())) if best else np.empty(0)
+    gains = pass_gains(best_by_pass(run_dir)) if len(data) else {}
     transfers = store.finished_pass("transfer")
     refines = store.finished_pass("refine")
     return {
@@ -140,5 +167,6 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         "refine_plants": len(refines),
         "refine_experiments": int(sum(e.get("evaluations", 0) for e in refines.values())),
         "refine_failed_experiments": int(sum(e.get("failed_evaluations", 0) for e in refines.values())),
+        "pass_gains": gains,
     }
 

@@ -128,6 +128,16 @@ def load_dataset_frame(run: Run) -> pd.DataFrame | None:
         return None
 
 
+def _stages(run: Run) -> dict[str, pd.Series]:
+    """Each instance's best value after the sweep and after each pass (one entry: no pass ran)."""
+    from calib.dataset.read import best_by_pass
+
+    try:
+        return best_by_pass(run.path)
+    except (CalibError, OSError, ValueError):
+        return {}  # load_dataset_frame has said why the dataset cannot be read
+
+
 def dataset_section(run: Run, ctx: Context, sid: str) -> Section:
     sec = Section(sid, f"Meta-dataset ({run.label})", run)
     frame = load_dataset_frame(run)
@@ -146,7 +156,20 @@ def dataset_section(run: Run, ctx: Context, sid: str) -> Section:
     sec.intro.append(f"{per.size} instances, {len(frame)} stored points ({fmt(per.median())} per instance median), "
                      f"{int((~ok).sum())} failed evaluations" + (f": {reasons}." if reasons else "."))
     cols = [c for c in columns_of(variables) if c in frame]
-    if "instance" in frame and "f" in frame:
+    stages = _stages(run)
+    if len(stages) > 1:
+        from calib.dataset.read import pass_gains
+
+        for kind, g in pass_gains(stages).items():
+            sec.intro.append(f"The {kind} pass lowered the best point of {g['lowered']} of {stages[kind].size} instances, "
+                             f"their mean best from {fmt(g['mean_before'])} to {fmt(g['mean_after'])}.")
+        labels = {"sweep": "after the sweep", "transfer": "after the transfer pass", "refine": "after the refine pass"}
+        sec.add(F.ecdf_values_figure("Best value per instance", {labels[k]: v.to_numpy(float) for k, v in stages.items()},
+                                     "f* (best stored value)",
+                                     f"Distribution of the best stored value over the {frame['instance'].nunique()} "
+                                     "instances after each stage that wrote the dataset: a curve to the left of "
+                                     "another is the lower optima that stage found.", ctx.colours))
+    elif "instance" in frame and "f" in frame:
         best_f = frame[ok].groupby("instance")["f"].min() if ok.any() else frame.groupby("instance")["f"].min()
         sec.add(F.ecdf_values_figure("Best value per instance", {"instance optima": best_f.to_numpy(float)}, "f* (best stored value)",
                                      f"Distribution of the best stored value over the {best_f.size} instances.", ctx.colours))

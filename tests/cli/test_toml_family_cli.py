@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from calib.dataset.read import load_dataset
 from calib_cli.main import app
 
 pytestmark = pytest.mark.slow  # real FMU experiments: about 30 s
@@ -112,6 +113,11 @@ def test_the_refine_pass_runs_on_a_toml_family_and_the_refit_model_learns_from_i
     assert set(rows.columns) >= set(before.columns)  # the TOML family's own variables and infos
     info = _ok(["dataset", "info", str(ds)])
     assert f"refine pass (Meta-GLIS of {model.resolve()}, 3 experiments a plant): 3/3 plants, 9 experiments" in info
+    best = lambda d: d[d["ok"]].groupby("instance")["f"].min()  # noqa: E731
+    start, end = best(load_dataset(ds, passes=())), best(load_dataset(ds))
+    lowered = int((end < start).sum())
+    assert (f"lowered the best point of {lowered} plant{'s' if lowered != 1 else ''}, "
+            f"mean best {start.mean():.6g} -> {end.mean():.6g}") in info
     # Another budget is refused in one line, before any experiment.
     result = runner.invoke(app, ["dataset", "refine", str(ds), str(model), "--budget", "4"])
     assert result.exit_code == 2 and "refine pass with other inputs (budget: 3 -> 4)" in result.output

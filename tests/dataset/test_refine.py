@@ -94,6 +94,13 @@ def test_each_plant_runs_the_models_meta_glis_with_the_other_plants_optima(swept
     assert model_is_current(refit, swept)
     info = dataset_info(swept)
     assert (info["refine_plants"], info["refine_experiments"], info["refine"]["budget"]) == (6, evaluated, BUDGET)
+    # The summary says what each pass bought, from the rows: the refine pass's plants lowered
+    # and the mean best before and after it.
+    sweep_only = load_dataset(swept, passes=()).groupby("instance").f.min()
+    assert info["pass_gains"]["transfer"]["mean_before"] == pytest.approx(sweep_only.mean(), rel=1e-12)
+    assert info["pass_gains"]["refine"] == {"lowered": int(gained.sum()),
+                                            "mean_before": pytest.approx(before.groupby("instance").f.min().mean(), rel=1e-12),
+                                            "mean_after": pytest.approx(after.groupby("instance").f.min().mean(), rel=1e-12)}
 
 
 def test_a_rerun_redoes_only_the_plants_without_a_part_and_refuses_other_inputs(swept, tmp_path):

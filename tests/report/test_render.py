@@ -231,3 +231,25 @@ def test_a_reference_of_the_methods_own_budget_is_a_baseline_like_the_others(tmp
     table = next(b for b in sec.blocks if getattr(b, "title", "").startswith("Paired comparison"))
     assert {r[0] for r in table.rows} == {"meta-glis", "glis"}
     assert "de" in {r[2] for r in table.rows}
+
+
+def test_a_dataset_page_shows_what_each_pass_did_to_the_instance_optima(tmp_path):
+    from calib.dataset import SweepSettings, load_dataset, run_sweep
+    from calib.dataset.transfer import transfer_optima
+    from calib.report.render import build_sections
+
+    ds = tmp_path / "ds"
+    run_sweep({"name": "rosenbrock", "options": {"n": 3}}, ds, n=5, seed=3, workers=1,
+              settings=SweepSettings(optimizer="random", budget=20, keep=5))
+    transfer_optima(ds, workers=1)
+    sections, _, _ = build_sections(ds)
+    (sec,) = [s for s in sections if s.run.kind == "dataset"]
+    fig = next(f for f in sec.figures if f.title == "Best value per instance")
+    best = {name: load_dataset(ds, passes=passes).groupby("instance").f.min()
+            for name, passes in (("after the sweep", ()), ("after the transfer pass", ("transfer",)))}
+    assert [t["name"] for t in fig.data] == list(best)
+    for trace in fig.data:
+        np.testing.assert_allclose(sorted(set(trace["x"])), sorted(best[trace["name"]]))
+    lowered = int((best["after the transfer pass"] < best["after the sweep"]).sum())
+    assert lowered > 0  # random search on 5 plants: some plant's best is another's
+    assert any(f"The transfer pass lowered the best point of {lowered} of 5 instances" in line for line in sec.intro)
