@@ -76,6 +76,8 @@ def pass_gains(stages: dict[str, Any]) -> dict[str, dict[str, Any]]:
     for before, after in zip(names, names[1:]):
         b, a = stages[before], stages[after]
         common = a.index.intersection(b.index)
+        if common.empty:
+            continue
         gains[after] = {"lowered": int((a[common] < b[common]).sum()), "mean_before": float(b[common].mean()), "mean_after": float(a[common].mean())}
     return gains
 
