@@ -57,15 +57,28 @@ def load_dataset(run_dir: str | Path, *, require_complete: bool = False, passes:
 def best_by_pass(run_dir: str | Path) -> dict[str, Any]:
     """Each plant's best ok value after each stage the dataset went through: ``{"sweep": s,
     "transfer": s, "refine": s}`` (pandas Series by instance), a pass present once it has run on
-    some plant, each stage over the sweep and every pass before it."""
+    some plant, each stage over the sweep and every pass before it. Reads each part's f and ok
+    columns once."""
+    import pandas as pd
+
     store = RunStore(run_dir)
-    stages: dict[str, Any] = {}
-    for i, kind in enumerate(("sweep", *PASSES)):
-        if kind != "sweep" and not store.finished_pass(kind):
-            continue
-        data = load_dataset(run_dir, passes=PASSES[:i])
-        stages[kind] = data[data["ok"].astype(bool)].groupby("instance")["f"].min()
-    return stages
+    done = {kind: store.finished_pass(kind) for kind in PASSES}
+    kinds = [kind for kind in PASSES if done[kind]]
+    best: dict[str, dict[int, float]] = {kind: {} for kind in ("sweep", *kinds)}
+    for instance in sorted(store.finished()):
+        value = _best_ok(store.parts / part_name(instance), instance)
+        best["sweep"][instance] = value
+        for kind in kinds:
+            if instance in done[kind]:
+                value = float(np.fmin(value, _best_ok(store.parts / pass_name(kind, instance), instance)))
+            best[kind][instance] = value
+    return {kind: pd.Series(values, dtype=float).dropna() for kind, values in best.items()}
+
+
+def _best_ok(path: Path, instance: int) -> float:
+    frame = _read_part(path, instance, columns=["f", "ok"])
+    f = frame["f"].to_numpy(float)[frame["ok"].astype(bool).to_numpy()]
+    return float(f.min()) if f.size else float("nan")
 
 
 def pass_gains(stages: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -82,11 +95,11 @@ def pass_gains(stages: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return gains
 
 
-def _read_part(path: Path, instance: int):
+def _read_part(path: Path, instance: int, columns: list[str] | None = None):
     import pandas as pd
 
     try:
-        return pd.read_parquet(path)
+        return pd.read_parquet(path, columns=columns)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise DataError(f"part of plant {instance} in {path.parent} cannot be read: {exc}") from None
 
