@@ -91,7 +91,8 @@ def pass_gains(stages: dict[str, Any]) -> dict[str, dict[str, Any]]:
         common = a.index.intersection(b.index)
         if common.empty:
             continue
-        gains[after] = {"lowered": int((a[common] < b[common]).sum()), "mean_before": float(b[common].mean()), "mean_after": float(a[common].mean())}
+        gains[after] = {"lowered": int((a[common] < b[common]).sum()),
+                        "mean_before": float(b[common].mean()), "mean_after": float(a[common].mean())}
     return gains
 
 
