@@ -163,9 +163,10 @@ CARTPOLE_MEDIUM = Protocol(
 )
 """The MPC case study at 24 training and 24 held-out plants: several hours on this 2-core machine.
 Measured on it: the sweep 200-630 s a plant (24 plants, 2 workers), the transfer pass 19 min, the
-start selection (8 plants x 2 x 30 experiments) 57 min beside other work, about 6 CPU-s an
-experiment: near-optimal controllers run the whole 40 s with long horizons. The refine pass
-(24 plants x 30) is 720 such experiments, the test stage (24 plants x 9 methods x 30) about 6,500."""
+refine pass (24 plants x 30 experiments) 40 min, the start selection (up to 8 plants x 2 x 30
+experiments) 20 min when its first 6 plants settle it, about 6 CPU-s an experiment: near-optimal
+controllers run the whole 40 s with long horizons. The test stage (24 plants x 9 methods x up to
+30) is 5,784 such experiments, about 3 h."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
                          bound_plants=300, transfer_nearest=24)
