@@ -138,13 +138,12 @@ def dataset_info(run_dir: str | Path) -> dict[str, Any]:
         if e.get("status") == "ok":
             experiment_failures.update(e.get("failure_reasons", {}))
     data = load_dataset(run_dir)
-    best: dict[int, float] = {}
-    if len(data):
-        ok = data[data["ok"].astype(bool)]
-        best = {int(k): float(v) for k, v in ok.groupby("instance")["f"].min().items()}
+    # The last stage's best per plant is the dataset's (its K best over the sweep and every pass).
+    stages = best_by_pass(run_dir)
+    best = {int(k): float(v) for k, v in list(stages.values())[-1].items()}
     sessions = [e for e in entries if e.get("event") == "session"]
     values = np.array(list(best.values())) if best else np.empty(0)
-    gains = pass_gains(best_by_pass(run_dir)) if len(data) else {}
+    gains = pass_gains(stages)
     transfers = store.finished_pass("transfer")
     refines = store.finished_pass("refine")
     return {
