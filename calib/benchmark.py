@@ -166,7 +166,8 @@ Measured on it: the sweep 200-630 s a plant (24 plants, 2 workers), the transfer
 refine pass (24 plants x 30 experiments) 40 min, the start selection (up to 8 plants x 2 x 30
 experiments) 20 min when its first 6 plants settle it, about 6 CPU-s an experiment: near-optimal
 controllers run the whole 40 s with long horizons. The test stage (24 plants x 9 methods x up to
-30) is 5,784 such experiments: its first 1,186 took 55 min beside other work (about 4.5 h in all)."""
+30) is 5,784 such experiments: with both cores to itself it ran 518 of them in 40 min, so about
+7.5 h in all."""
 
 CARTPOLE_PAPER = replace(CARTPOLE_MEDIUM, train_plants=200, train_budget=500, keep=500, test_plants=100,
                          bound_plants=300, transfer_nearest=24)
