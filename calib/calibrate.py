@@ -72,6 +72,12 @@ class MetaGLISSettings:
     (calib.staged; None: the whole list first). Where the stored optima are converged any of the
     nearest may be the best (Rosenbrock: the best of the first 5 is spread evenly over them); on
     the curved family the first is best on 22 of 30 plants and the list never improves on it."""
+    transfer_check: bool = True
+    """With stages 'stored+local': when no experiment of stage 1 completed (each failed or stopped
+    early: the plant is unlike the neighbours whose optima were tried), the latent search
+    (stage 2) runs next, from the latent design and told the tried points' encodings, before the
+    local search (calib.staged). False: the local search starts from the best stored point
+    whatever it is."""
     patience: int = 10
     """Stage 2 ends after this many latent experiments in a row without a gain (calib.staged)."""
     min_gain: float = 0.01
@@ -147,8 +153,10 @@ def model_settings(model_dir: str | Path) -> MetaGLISSettings:
     if not path.is_file():
         return MetaGLISSettings()
     stored = json.loads(path.read_text())
-    # A model written before stage 1 had a patience ran its whole stored list.
+    # A model written before stage 1 had a patience ran its whole stored list, and one written
+    # before the transfer check refined whatever stage 1 found.
     stored.setdefault("stored_patience", None)
+    stored.setdefault("transfer_check", False)
     return settings_from_mapping(MetaGLISSettings, stored, owner="meta-glis")
 
 
@@ -166,10 +174,11 @@ def changed_settings(base: MetaGLISSettings, changes: Mapping[str, Any]) -> Meta
 
 def covered(settings: MetaGLISSettings) -> dict[str, Any]:
     """The part of the settings a validation's bound is about (its seeds vary per plant). A
-    stored_patience of None is how every validation before that setting ran, so it is left out
-    and their bounds still cover the same settings."""
+    stored_patience of None and a transfer_check of False are how every validation before those
+    settings ran, so they are left out and their bounds still cover the same settings."""
+    before = {"stored_patience": None, "transfer_check": False}
     return {k: v for k, v in asdict(settings).items()
-            if k != "seed" and not (k == "stored_patience" and v is None)}
+            if k != "seed" and not (k in before and v is before[k])}
 
 
 START_FILE = "start.json"

@@ -19,7 +19,10 @@ The rule that moves between stages (:class:`StageRule`, documented and measured 
 ``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points; in
 ``stored+local``, after ``stored_patience`` of them in a row without a gain, stage 3 starts and
 the rest of the list comes in between, after 1, 2, 4, ... local steps (the wait doubling with
-each stored point that brings no gain, back to 1 after one that does). With stage 2, the start
+each stored point that brings no gain, back to 1 after one that does); but when no experiment of
+stage 1 completed (``transfer_check``: each failed or stopped early, so the stored neighbourhood
+holds no controller for this plant), the latent search runs next, as in 'stored+latent+local'
+with stage 1 done. With stage 2, the start
 alternates the ``n_stored`` stored points with the ``n_initial`` points of the latent initial design (``interleave``; a poor meta-dataset or a poor
 decoder then costs half the start, not all of it); then stage 2 runs until ``patience``
 latent experiments in a row improved the best value by less than ``min_gain`` of the spread
@@ -43,13 +46,13 @@ from __future__ import annotations
 
 import warnings
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from calib.errors import ConfigError
-from calib.optim.base import AskTellOptimizer
+from calib.optim.base import AskTellOptimizer, Outcome
 from calib.stored import StoredOptima
 
 STAGE_NAMES = ("stored", "latent", "local")
@@ -269,6 +272,9 @@ class StagedMetaGLIS(AskTellOptimizer):
                 self.capacity = len(self._stored_x)
         else:
             self._stored_x = np.zeros((0, self.dim))
+        self._fallback_inputs = (stored, theta, design, glis_options)
+        self.fell_back: int | None = None
+        """The experiment after which the transfer check sent the search to the latent space (None: it did not)."""
         self.rule = StageRule(n_stored=len(self._stored_x), patience=settings.patience,
                               min_gain=settings.min_gain, latent_share=settings.latent_share)
         self._glis = None
@@ -326,6 +332,9 @@ class StagedMetaGLIS(AskTellOptimizer):
         sp = self.settings.stored_patience
         if sp is not None and self._glis is None and "local" in self.stages and not self._spread \
                 and self._stored_stalled >= sp and 1 in self._start[n:]:
+            if self._transfer_failed():
+                self._fall_back(n)
+                return
             # The stored list stopped paying: the local search starts (see _after_stop).
             self._start, self._spread, self._since_stored, self._backoff = self._start[:n], True, 0, 1
         if self._spread and n >= len(self._start):
@@ -337,6 +346,9 @@ class StagedMetaGLIS(AskTellOptimizer):
         if self._stage == 1:
             if len(self.stages) == 1:
                 raise ConfigError(f"the staged Meta-GLIS has only {len(self._stored_x)} stored points to propose")
+            if not self._spread and self._transfer_failed():
+                self._fall_back(n)
+                return
             self._stage = 2 if "latent" in self.stages else 3
         if self._stage == 2 and "local" in self.stages and self.rule.latent_done(
                 self._stalled, self._latent_used, self.budget):
@@ -345,6 +357,51 @@ class StagedMetaGLIS(AskTellOptimizer):
                 and self._latent_used < self.rule.latent_cap(self.budget):
             # The local search stalled too: back to the latent search, which may find another basin.
             self._stage, self._stalled = 2, 0
+
+    def _transfer_failed(self) -> bool:
+        """Whether no experiment of stage 1 (stored+local) completed: each failed or stopped early
+        (a closed loop's lost cart or compute-time overrun, its ``stop_reason``). The stored
+        neighbourhood then holds no controller for this plant to refine. On the medium cart-pole's
+        held-out plant 16 (a long, heavy pole) all 13 stored points stopped early (best J 8.85),
+        and CMA-ES around the best of them never found one that kept the pole up in 17 more
+        experiments, where the latent search alone did within 8 (calib's and the paper's)."""
+        if not getattr(self.settings, "transfer_check", False) or self._glis is not None \
+                or self.stages != ("stored", "local") or not len(self.history):
+            return False
+        extra = self.history.extra
+        return not any(ok and not extra.get(i, {}).get("info.stop_reason") for i, ok in enumerate(self.history.ok))
+
+    def _fall_back(self, n: int) -> None:
+        """The latent search after a stage 1 whose points did not transfer: GLIS over the latent box
+        from the latent design, told the encodings of the stored points tried with the values
+        they got here; then stage 3 and the hand-backs of 'stored+latent+local'."""
+        from calib.optim import make_optimizer
+
+        s, emb = self.settings, self.embedding
+        stored, theta, design, glis_options = self._fallback_inputs
+        nz = int(emb.latent_dim)
+        tried = self._stored_x[:self._next_stored]
+        zs = np.clip(np.asarray(emb.encode(tried), dtype=float), 0.0, 1.0).reshape(-1, nz)
+        if stored is not None:
+            design = latent_design(emb, stored, s.n_initial, s.initial, s.seed, theta)
+        design = np.zeros((0, nz)) if design is None else np.asarray(design, dtype=float).reshape(-1, nz)
+        if len(design) and len(zs):
+            design = design[np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9]
+        self._glis = make_optimizer(
+            "glis", np.zeros(nz), np.ones(nz), seed=s.seed, x0=np.vstack([zs, design]),
+            n_initial=len(zs) + s.n_initial, delta=s.delta, eps=s.rbf_epsilon, transform=s.transform,
+            log_offset=s.log_offset, **glis_options,
+        )
+        self._glis.set_failure_value(self.history.failure_value)
+        raw, ok = self.history.raw, self.history.ok
+        for i in range(len(zs)):  # as stage 1 would have told them with a latent stage
+            self._glis.tell(np.asarray(self._glis.ask(), dtype=float),
+                            Outcome(float(raw[i]), bool(ok[i]), "" if ok[i] else "failed"))
+        self.stages = ("stored", "latent", "local")
+        self._start = self._start[:n]
+        self.rule = replace(self.rule, n_stored=n)
+        self._stage, self._stalled, self._latent_used = 2, 0, 0
+        self.fell_back = n
 
     def _after_stop(self) -> int:
         """After stage 1 stopped early: local steps, with the next stored point after 1, 2, 4, ...

@@ -127,7 +127,10 @@ class ValidationSettings:
 
     def calibration(self, seed: int = 0) -> MetaGLISSettings:
         """The Meta-GLIS settings this validation runs (the ones its bound covers)."""
-        return MetaGLISSettings(**(self.meta_glis or {}), budget=self.budget, n_initial=min(self.n_initial, self.budget),
+        other = dict(self.meta_glis or {})
+        if self.meta_glis is not None:
+            other.setdefault("transfer_check", False)  # a validation started before the check had none
+        return MetaGLISSettings(**other, budget=self.budget, n_initial=min(self.n_initial, self.budget),
                                 initial=self.initial, transform=self.transform, delta=self.delta_glis,
                                 rbf_epsilon=self.rbf_epsilon, seed=seed, stages=self.stages)
 

@@ -254,3 +254,59 @@ def test_stage_three_first_tries_the_weighted_mean_of_the_best_points(embedding,
     _, plain = staged_run(embedding, stored, replace(s, recombine=0))
     np.testing.assert_array_equal(plain.X[:6], res.X[:6])
     assert not np.allclose(plain.X[6], res.X[6])
+
+
+
+def stopping(radius: float):
+    """The objective, with every experiment farther than ``radius`` from c stopping early (as a
+    closed loop that loses its cart reports it: a value, and a stop reason)."""
+    from calib.optim.base import Outcome
+
+    def f(x):
+        far = np.linalg.norm(np.asarray(x) - C) > radius
+        return Outcome(objective(x) + (10.0 if far else 0.0), True, "", {"stop_reason": "output_limit" if far else ""})
+    return f
+
+
+def test_a_stored_list_that_does_not_transfer_hands_over_to_the_latent_search(embedding, stored):
+    """stored+local with the transfer check: when no experiment of stage 1 completed (each stopped
+    early), the latent search runs next, told the tried points' encodings, then the local search;
+    when one did, the run is the one without the check."""
+    s = settings(stages="stored+local", budget=30, n_stored=8, stored_patience=2, transfer_check=True)
+    theta = np.array([0.5])
+    # Every stored point lies more than 0.15 from c: each of them stops early.
+    assert (np.linalg.norm(stored.ordered_for(theta) - C, axis=1) > 0.15).all()
+    opt = StagedMetaGLIS(embedding, s, stored, theta)
+    res = run(opt, stopping(0.15), s.budget)
+    stages = list(stages_of(res))
+    n1 = opt.fell_back
+    assert n1 is not None and 2 < n1 < 8 and stages[:n1] == [1] * n1
+    assert stages[n1] == 2 and set(stages[n1:]) == {2, 3} and stages.index(3) > n1
+    # GLIS was told the tried stored points' encodings with the values the exact points got.
+    told = opt._glis.history
+    np.testing.assert_allclose(told.X[:n1], np.clip(embedding.encode(res.X[:n1]), 0, 1))
+    np.testing.assert_array_equal(told.raw[:n1], res.raw[:n1])
+    # One completed stored experiment (the nearest point is within 0.5 of c): no hand-over, and
+    # the same run as without the check.
+    kept = StagedMetaGLIS(embedding, s, stored, theta)
+    same = run(kept, stopping(0.5), s.budget)
+    unchecked = run(StagedMetaGLIS(embedding, replace(s, transfer_check=False), stored, theta), stopping(0.5), s.budget)
+    assert kept.fell_back is None and 2 not in stages_of(same)
+    np.testing.assert_array_equal(same.X, unchecked.X)
+    # Without the check, a stored list that never completes is refined locally all the same.
+    blind = run(StagedMetaGLIS(embedding, replace(s, transfer_check=False), stored, theta), stopping(0.15), s.budget)
+    assert 2 not in stages_of(blind)
+
+
+def test_settings_written_before_the_transfer_check_run_without_it(tmp_path):
+    import json
+
+    from calib.calibrate import covered, model_settings
+    from calib.validate import ValidationSettings
+
+    (tmp_path / "metaglis.json").write_text(json.dumps({"n_stored": 5}))
+    assert model_settings(tmp_path).transfer_check is False and MetaGLISSettings().transfer_check is True
+    old = ValidationSettings(plants=3, budget=10, n_initial=3, initial="data", transform="log", delta_glis=0.5,
+                             rbf_epsilon=0.5, stages="stored+local", meta_glis={"n_stored": 5})
+    assert old.calibration().transfer_check is False
+    assert "transfer_check" not in covered(old.calibration()) and covered(MetaGLISSettings())["transfer_check"] is True

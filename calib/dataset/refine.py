@@ -95,8 +95,8 @@ def refine_search(embedding: Any, settings: Any, stored: Any, theta: np.ndarray,
         u = space.to_unit(np.vstack([known, points]))
         fresh = distinct_in_order(u, len(u), decimals)
         points = points[fresh[fresh >= len(known)] - len(known)]
-    design = (latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
-              if "latent" in stages else None)
+    # The design of the latent search, which stored+local runs too when its stored list does not transfer.
+    design = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
     return StagedMetaGLIS(embedding, settings, None, theta, points=points, design=design)
 
 
