@@ -225,7 +225,8 @@ class Calibration:
         if m.get("kind") != KIND:
             raise DataError(f"{self.run_dir} holds a {m.get('kind')!r} run, not a calibration session")
         self.manifest = m
-        self.settings = MetaGLISSettings(**m["settings"])
+        # A session started before the transfer check replays without it.
+        self.settings = MetaGLISSettings(**{"transfer_check": False, **m["settings"]})
         self.model_dir = Path(m["inputs"]["model_dir"])
         self.theta = None if m.get("theta") is None else np.asarray(m["theta"], dtype=float)
         self.family = resolve_family(m["problem"]["spec"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fcntl
+from dataclasses import replace
 import json
 import os
 
@@ -218,3 +219,46 @@ def test_a_session_takes_the_start_the_model_chose(rosen_run, tmp_path):
     x0 = session.ask()
     best = load_stored(rosen_run["dataset"], FAMILY.spec).best_x[0]
     assert any(np.array_equal(x0, b) for b in best)
+
+
+def test_a_session_whose_stored_points_all_fail_searches_the_latent_space_and_replays(rosen_run, tmp_path):
+    """The transfer check in a session: the stored points the operator reports as failed send the
+    search to the latent space, and a reopened session asks the same points as one that ran on."""
+    s = MetaGLISSettings(budget=10, n_initial=3, initial="nearest", n_stored=4, stored_patience=2, stages="stored+local",
+                         delta=0.1, rbf_epsilon=1.0, seed=4, local_popsize=4)
+
+    def drive(session, rounds, start=0):
+        asked = []
+        for i in range(start, start + rounds):
+            x = session.ask()
+            asked.append(x)
+            if i < 3:  # stage 1 ends after its first point and two more without a gain
+                session.tell(x, failed="the pole fell")
+            else:
+                session.tell(x, FAMILY.evaluate(x, THETA).value)
+        return asked
+
+    whole = drive(Calibration(rosen_run["pca"], tmp_path / "a", theta=THETA, settings=s, dataset=rosen_run["dataset"]), 10)
+    stages = pd.read_parquet(tmp_path / "a" / "history.parquet")["stage"].tolist()
+    assert stages[:4] == [1, 1, 1, 2] and 3 in stages
+    first = Calibration(rosen_run["pca"], tmp_path / "b", theta=THETA, settings=s, dataset=rosen_run["dataset"])
+    asked = drive(first, 4)
+    asked += drive(Calibration.open(tmp_path / "b"), 6, start=4)
+    np.testing.assert_array_equal(np.array(asked), np.array(whole))
+    # Without the check the failed stored points are refined locally.
+    drive(Calibration(rosen_run["pca"], tmp_path / "c", theta=THETA, settings=replace(s, transfer_check=False),
+                      dataset=rosen_run["dataset"]), 10)
+    assert 2 not in pd.read_parquet(tmp_path / "c" / "history.parquet")["stage"].tolist()
+
+
+def test_a_session_started_before_the_transfer_check_runs_without_it(rosen_run, tmp_path):
+    from calib.manifest import read_manifest
+
+    s = MetaGLISSettings(budget=6, n_initial=3, initial="nearest", stages="stored+local", seed=4)
+    Calibration(rosen_run["pca"], tmp_path / "s", theta=THETA, settings=s, dataset=rosen_run["dataset"])
+    path = tmp_path / "s" / "manifest.json"
+    m = json.loads(path.read_text())
+    del m["settings"]["transfer_check"]
+    path.write_text(json.dumps(m))
+    assert read_manifest(tmp_path / "s")["settings"].get("transfer_check") is None
+    assert Calibration.open(tmp_path / "s").settings.transfer_check is False
