@@ -253,8 +253,6 @@ class StagedMetaGLIS(AskTellOptimizer):
         nearest stored optima. With ``stored`` None, ``points`` and ``design`` are the stage-1
         list (:func:`stage_one_points`) and the latent design (:func:`latent_design`, None: the
         Latin hypercube) computed before: an external session fixes both when it starts."""
-        from calib.optim import make_optimizer
-
         space = embedding.x_space
         super().__init__(space.lower, space.upper, seed=settings.seed)
         self.embedding = embedding
@@ -284,25 +282,13 @@ class StagedMetaGLIS(AskTellOptimizer):
             # nearest plants encode to a tight cluster; the design spreads the start over the
             # training optima (on the curved family the search lost 12 points of median Psi at 30
             # experiments without it).
-            zs = np.clip(np.asarray(embedding.encode(self._stored_x), dtype=float), 0.0, 1.0).reshape(-1, nz)
-            if stored is not None:
-                design = latent_design(embedding, stored, settings.n_initial, settings.initial, settings.seed, theta)
-            elif design is not None:
-                design = np.asarray(design, dtype=float).reshape(-1, nz)
-            if design is not None and len(zs):
-                far = np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9
-                design = design[far]
-            design = np.zeros((0, nz)) if design is None else design
+            zs, design = self._latent_start(self._stored_x, stored, theta, design)
             # Stored points and design points alternate, so that neither a poor meta-dataset
             # (unconverged training optima) nor a poor decoder costs the whole start.
             kinds = _alternate(len(zs), len(design)) if settings.interleave else [1] * len(zs) + [2] * len(design)
             order_s, order_d = iter(range(len(zs))), iter(range(len(design)))
             z0 = [zs[next(order_s)] if k == 1 else design[next(order_d)] for k in kinds]
-            self._glis = make_optimizer(
-                "glis", np.zeros(nz), np.ones(nz), seed=settings.seed, x0=np.asarray(z0) if z0 else None,
-                n_initial=len(zs) + settings.n_initial, delta=settings.delta, eps=settings.rbf_epsilon,
-                transform=settings.transform, log_offset=settings.log_offset, **glis_options,
-            )
+            self._glis = self._new_glis(np.asarray(z0) if z0 else None, len(zs), glis_options)
             self._start = kinds
         else:
             self._start = [1] * len(self._stored_x)
@@ -358,6 +344,28 @@ class StagedMetaGLIS(AskTellOptimizer):
             # The local search stalled too: back to the latent search, which may find another basin.
             self._stage, self._stalled = 2, 0
 
+    def _latent_start(self, X: np.ndarray, stored: StoredOptima | None, theta: np.ndarray | None,
+                      design: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The encodings of the stored points ``X`` and the latent design (computed from ``stored``,
+        else the one given, else none) without the points those encodings already hold."""
+        s, nz = self.settings, int(self.embedding.latent_dim)
+        zs = np.clip(np.asarray(self.embedding.encode(X), dtype=float), 0.0, 1.0).reshape(-1, nz)
+        if stored is not None:
+            design = latent_design(self.embedding, stored, s.n_initial, s.initial, s.seed, theta)
+        design = np.zeros((0, nz)) if design is None else np.asarray(design, dtype=float).reshape(-1, nz)
+        if len(design) and len(zs):
+            design = design[np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9]
+        return zs, design
+
+    def _new_glis(self, x0: np.ndarray | None, n_stored: int, glis_options: dict[str, Any]) -> AskTellOptimizer:
+        """GLIS over the latent box from ``x0``, its initial design the ``n_stored`` encodings and ``n_initial`` more."""
+        from calib.optim import make_optimizer
+
+        s, nz = self.settings, int(self.embedding.latent_dim)
+        return make_optimizer("glis", np.zeros(nz), np.ones(nz), seed=s.seed, x0=x0, n_initial=n_stored + s.n_initial,
+                              delta=s.delta, eps=s.rbf_epsilon, transform=s.transform, log_offset=s.log_offset,
+                              **glis_options)
+
     def _transfer_failed(self) -> bool:
         """Whether no experiment of stage 1 (stored+local) completed: each failed or stopped early
         (a closed loop's lost cart or compute-time overrun, its ``stop_reason``). The stored
@@ -375,23 +383,9 @@ class StagedMetaGLIS(AskTellOptimizer):
         """The latent search after a stage 1 whose points did not transfer: GLIS over the latent box
         from the latent design, told the encodings of the stored points tried with the values
         they got here; then stage 3 and the hand-backs of 'stored+latent+local'."""
-        from calib.optim import make_optimizer
-
-        s, emb = self.settings, self.embedding
         stored, theta, design, glis_options = self._fallback_inputs
-        nz = int(emb.latent_dim)
-        tried = self._stored_x[:self._next_stored]
-        zs = np.clip(np.asarray(emb.encode(tried), dtype=float), 0.0, 1.0).reshape(-1, nz)
-        if stored is not None:
-            design = latent_design(emb, stored, s.n_initial, s.initial, s.seed, theta)
-        design = np.zeros((0, nz)) if design is None else np.asarray(design, dtype=float).reshape(-1, nz)
-        if len(design) and len(zs):
-            design = design[np.min(np.linalg.norm(design[:, None, :] - zs[None, :, :], axis=2), axis=1) > 1e-9]
-        self._glis = make_optimizer(
-            "glis", np.zeros(nz), np.ones(nz), seed=s.seed, x0=np.vstack([zs, design]),
-            n_initial=len(zs) + s.n_initial, delta=s.delta, eps=s.rbf_epsilon, transform=s.transform,
-            log_offset=s.log_offset, **glis_options,
-        )
+        zs, design = self._latent_start(self._stored_x[:self._next_stored], stored, theta, design)
+        self._glis = self._new_glis(np.vstack([zs, design]), len(zs), glis_options)
         self._glis.set_failure_value(self.history.failure_value)
         raw, ok = self.history.raw, self.history.ok
         for i in range(len(zs)):  # as stage 1 would have told them with a latent stage
