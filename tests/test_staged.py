@@ -257,14 +257,19 @@ def test_stage_three_first_tries_the_weighted_mean_of_the_best_points(embedding,
 
 
 
-def stopping(radius: float):
+def stopping(radius: float, evaluation: bool = False):
     """The objective, with every experiment farther than ``radius`` from c stopping early (as a
-    closed loop that loses its cart reports it: a value, and a stop reason)."""
+    closed loop that loses its cart reports it: a value, and a stop reason; with ``evaluation``,
+    as a factory's Evaluation says it: a success with a reason)."""
     from calib.optim.base import Outcome
+    from calib.problems.base import Evaluation
 
     def f(x):
         far = np.linalg.norm(np.asarray(x) - C) > radius
-        return Outcome(objective(x) + (10.0 if far else 0.0), True, "", {"stop_reason": "output_limit" if far else ""})
+        value = objective(x) + (10.0 if far else 0.0)
+        if evaluation:
+            return Evaluation(value, True, "left the safe set" if far else "")
+        return Outcome(value, True, "", {"stop_reason": "output_limit" if far else ""})
     return f
 
 
@@ -286,6 +291,10 @@ def test_a_stored_list_that_does_not_transfer_hands_over_to_the_latent_search(em
     told = opt._glis.history
     np.testing.assert_allclose(told.X[:n1], np.clip(embedding.encode(res.X[:n1]), 0, 1))
     np.testing.assert_array_equal(told.raw[:n1], res.raw[:n1])
+    # A factory that says so in its Evaluation's reason (no stop_reason of its own) hands over alike.
+    said = StagedMetaGLIS(embedding, s, stored, theta)
+    told = run(said, stopping(0.15, evaluation=True), s.budget)
+    assert said.fell_back == n1 and np.array_equal(told.X, res.X)
     # One completed stored experiment (the nearest point is within 0.5 of c): no hand-over, and
     # the same run as without the check.
     kept = StagedMetaGLIS(embedding, s, stored, theta)

@@ -117,6 +117,11 @@ def experiment(call: Callable[[], Any], retries: int = RETRIES) -> Outcome:
             return Outcome(math.nan, False, f"{type(err).__name__}: {err}", {}, time.perf_counter() - t0, attempts)
         raw, ok, reason = as_outcome(value)
         info = {str(k): v for k, v in dict(getattr(value, "info", None) or {}).items() if isinstance(v, _INFO_TYPES)}
+        said = str(getattr(value, "reason", "") or "")
+        if ok and said:
+            # A success with a reason stopped early (Evaluation.reason); the reason is kept where a
+            # closed loop puts its own, which the staged Meta-GLIS's transfer check reads.
+            info.setdefault("stop_reason", said)
         return Outcome(raw, ok, reason, info, time.perf_counter() - t0, attempts)
 
 

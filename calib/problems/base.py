@@ -37,9 +37,12 @@ class Evaluation:
     value: float
     """Objective value (penalised value if the evaluation failed). Lower is better."""
     ok: bool = True
-    """False when the evaluation failed (crash, early stop, NaN)."""
+    """False when the evaluation failed (a crash, a NaN). An early stop that still has a value
+    (a penalised cost) is a success with a ``reason``."""
     reason: str = ""
-    """Why the evaluation failed or stopped early; empty when it succeeded."""
+    """Why the evaluation failed, or why a success stopped early (a lost pole, an output limit: the
+    record keeps it as ``info["stop_reason"]``, as calib's closed loops report theirs); empty when
+    it ran to the end."""
     info: Mapping[str, Any] = field(default_factory=dict)
     """Scalar extras (cost breakdown, iteration counts) stored beside the value: numbers,
     booleans and strings (others, such as bytes, are not kept)."""

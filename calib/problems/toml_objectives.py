@@ -296,7 +296,8 @@ class ParameterFamily(TomlFileFamily):
         effort = float(self.effort_weight * np.sum(np.mean(run["effort"] ** 2, axis=0))) if self.effort_names else 0.0
         t_stop = float(run["time"][-1])
         stop = self.stop_penalty * max(0.0, self.T_exp - t_stop) / self.T_exp if run["stopped"] else 0.0
-        info = {"J_track": track, "J_effort": effort, "J_stop": stop, "stop_time": t_stop}
+        info = {"J_track": track, "J_effort": effort, "J_stop": stop, "stop_time": t_stop,
+                "stop_reason": "output_limit" if run["stopped"] else ""}
         return Evaluation(track + effort + stop, True, f"unstable: {run['stopped']}" if run["stopped"] else "", info)
 
     def _evaluate_here(self, x: np.ndarray, theta: np.ndarray) -> Evaluation:

@@ -45,6 +45,20 @@ def test_outcomes_from_floats_and_evaluations():
     assert as_outcome(Evaluation(float("inf"), ok=True))[1:] == (False, "objective returned inf")
 
 
+def test_a_success_that_stopped_early_keeps_its_reason_as_the_stop_reason():
+    from calib.optim.base import experiment
+
+    # A factory's Evaluation says why it stopped early in `reason`; the record keeps it in info.
+    stopped = experiment(lambda: Evaluation(4.0, True, "pole fell at 2.1 s", {"J_perf": 3.0}))
+    assert stopped.ok and stopped.reason == "" and stopped.info == {"J_perf": 3.0, "stop_reason": "pole fell at 2.1 s"}
+    # A closed loop's own stop_reason stands; a failure's reason stays the failure's.
+    own = experiment(lambda: Evaluation(4.0, True, "output_limit: |y| > 1", {"stop_reason": "output_limit"}))
+    assert own.info == {"stop_reason": "output_limit"}
+    crashed = experiment(lambda: Evaluation(20.73, False, "crashed", {}))
+    assert not crashed.ok and crashed.reason == "crashed" and crashed.info == {}
+    assert experiment(lambda: Evaluation(1.0, True, "", {})).info == {}
+
+
 def test_best_excludes_failures_even_when_their_value_is_lower():
     values = iter([3.0, Evaluation(-100.0, ok=False, reason="stopped"), 2.0, 4.0])
     r = run(RandomSearch([0.0], [1.0], seed=0), lambda x: next(values), 4)

@@ -34,12 +34,13 @@ def test_tracking_tunes_gains_of_a_plant_without_inputs_and_stops_unstable_runs(
     assert fam.input_names == () and fam.x_space.names == ["Kp", "Ki"] and fam.effort_names == ("V",)
     good, slow = fam.evaluate(np.array([5.0, 10.0]), fam.default_theta), fam.evaluate(np.array([0.05, 0.0]), fam.default_theta)
     assert good.ok and slow.ok and good.value < slow.value and good.info["J_stop"] == 0.0
+    assert good.info["stop_reason"] == ""
     tight = tmp_path / "tight.toml"
     tight.write_text(TRACKING.read_text().replace("y_limits = [30.0]", "y_limits = [5.0]")
                      .replace('"../../fmus/PIMotor.fmu"', f'"{MODELS.parent / "fmus" / "PIMotor.fmu"}"'))
     stopped = family_from_toml(tight).evaluate(np.array([0.05, 0.0]), fam.default_theta)
     assert stopped.reason.startswith("unstable: |r - omega|") and stopped.info["stop_time"] < 3.0
-    assert stopped.info["J_stop"] > 100.0
+    assert stopped.info["J_stop"] > 100.0 and stopped.info["stop_reason"] == "output_limit"
 
 
 @pytest.mark.parametrize("old, new, error, message", [
