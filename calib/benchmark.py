@@ -151,9 +151,11 @@ CARTPOLE_MEDIUM = Protocol(
     # Here it lowered the best point of 22 of the 24 plants, mean best J -0.255 -> -0.286.
     refine=30,
     latent_dim=3, lam=0.5, epochs=3000,
-    # 24 held-out plants (issue 17): the figures above are from 12. On the 24, Meta-GLIS (the
-    # autoencoder's start, 'latent') reaches -0.243 at 30 (paper's Meta-GLIS -0.225, stored
-    # -0.219), paired better than the best other method at 10, 20 and 30, undecided at 5.
+    # 24 held-out plants (issue 17): the figures above are from 12. On the 24, with the refine
+    # pass and the transfer check, Meta-GLIS (stored+local) reaches -0.263 at 30 (stored -0.252,
+    # latent -0.248, paper's Meta-GLIS -0.243), paired better than every other method at 20 and
+    # 30; at 5 and 10 it is the stored optima. Without the check, one plant whose stored points
+    # all lose the pole ended at J 8.85 and the mean at +0.101.
     test_plants=24, budget=30, glis_budget=30, reference="glis", reference_budget=30,
     methods=("meta-glis-lhs", "glis-warm", "nearest", "stored", "cmaes"),
     latent_searches=("meta-glis=linear", "meta-glis=pca"),
