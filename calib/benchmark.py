@@ -353,12 +353,16 @@ def _run_protocol(p: Protocol, out: Path, workers: int | None, scheduler: str | 
 def results_table(validation_dir: str | Path, budgets: tuple[int, ...], seed: int = 0) -> dict[str, Any]:
     """Per method: median and mean relative error against the reference at each budget; and
     ``comparisons``: each method against the best other method at each budget, paired over
-    plants (:func:`calib.compare.all_against_best_baseline`; the reference is never a baseline)."""
+    plants (:func:`calib.compare.all_against_best_baseline`). The reference is a baseline when it
+    ran the methods' own budget (GLIS in x at 30 on the cart-pole, a family's GLIS at its
+    budget), not when it stands in for the optimum (DE 200,000)."""
     from calib.compare import all_against_best_baseline, comparisons_dict
     from calib.manifest import read_manifest
+    from calib.validate import reference_is_baseline
 
     vdir = Path(validation_dir)
-    reference = read_manifest(vdir, "validation")["settings"]["reference"]
+    settings = read_manifest(vdir, "validation")["settings"]
+    reference = settings["reference"]
     history = pd.read_parquet(vdir / "history.parquet")
     ref_best = history[history["method"] == reference].groupby("plant")["best_so_far"].min()
     rows: dict[str, Any] = {}
@@ -382,7 +386,7 @@ def results_table(validation_dir: str | Path, budgets: tuple[int, ...], seed: in
         row["evals"] = int(h.groupby("plant")["eval"].size().median())
         row["seconds_per_plant"] = float(h.groupby("plant")["method_seconds"].first().mean())
         rows[str(method)] = row
-    runs = history[history["method"] != reference]
+    runs = history if reference_is_baseline(history, settings) else history[history["method"] != reference]
     comparisons = all_against_best_baseline(runs, budgets, methods=list(rows), seed=seed)
     return {"reference": reference, "reference_mean_best": float(ref_best.mean()), "methods": rows,
             "comparisons": comparisons_dict(comparisons)}

@@ -315,6 +315,12 @@ def test_a_reference_of_the_methods_own_budget_is_a_baseline_and_a_long_one_is_n
     table, comparisons = results(tmp_path / "short")
     assert comparisons and {c.baseline for c in comparisons} == {"glis"}
     assert table.loc["glis"].notna().all()  # a row read at every budget, like the methods
+    # The benchmark's table alike: the only other method there is GLIS in x, its baseline.
+    from calib.benchmark import results_table
+
+    bench = results_table(tmp_path / "short", (5, 12))
+    assert set(bench["methods"]) == {"meta-glis"} and {r["baseline"] for r in bench["comparisons"]} == {"glis"}
+    assert [r["budget"] for r in bench["comparisons"]] == [5, 12]
     # DE at 600 experiments stands in for the optimum: never the baseline, read at its final value.
     table, comparisons = results(val[0])
     assert "de" not in {c.baseline for c in comparisons}
