@@ -373,7 +373,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         held-out plant 16 (a long, heavy pole) all 13 stored points stopped early (best J 8.85),
         and CMA-ES around the best of them never found one that kept the pole up in 17 more
         experiments, where the latent search alone did within 8 (calib's and the paper's)."""
-        if not getattr(self.settings, "transfer_check", False) or self._glis is not None \
+        if not self.settings.transfer_check or self._glis is not None \
                 or self.stages != ("stored", "local") or not len(self.history):
             return False
         extra = self.history.extra
