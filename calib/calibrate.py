@@ -57,10 +57,10 @@ class MetaGLISSettings:
     stages: str = "auto"
     """What Meta-GLIS runs, in order (calib.staged): 'stored' the exact best points of training
     plants (their encodings then being the latent GLIS's initial design), 'latent' GLIS in the
-    latent space, 'local' CMA-ES in x from the best point, '+'-joined; 'latent' alone is calib's
-    Meta-GLIS before the stages (initial design from ``initial``, decoded). 'auto' (the default):
-    the start ``calib train`` chose for the model on selection plants, 'stored+local' or 'latent'
-    (calib.start); a model without that choice runs 'latent'."""
+    latent space, 'local' a search in x from the best point (``local_method``), '+'-joined;
+    'latent' alone is calib's Meta-GLIS before the stages (initial design from ``initial``,
+    decoded). 'auto' (the default): the start ``calib train`` chose for the model on selection
+    plants, 'stored+local' or 'latent' (calib.start); a model without that choice runs 'latent'."""
     stored_points: str = "nearest"
     """Which stored optima stage 1 evaluates: 'nearest' (training plants nearest in theta) or
     'data' (k-means representatives of all plants, as the 'data' initial design)."""
@@ -99,6 +99,11 @@ class MetaGLISSettings:
     other evaluated point (calib.staged.local_step)."""
     local_popsize: int | None = 4
     """CMA-ES population of stage 3 (None: cma's default 4 + 3 ln n)."""
+    local_method: str = "auto"
+    """Stage 3's search in x after the recombined point: 'cmaes' (from the best point, with the
+    small step above), 'glis' (GLIS over the whole box, told every experiment so far), or
+    'auto': 'glis' for at most two hyperparameters (calib.staged.LOCAL_GLIS_MAX_DIM), where it
+    also cuts ``stored_patience`` to dim + 1, else 'cmaes'."""
     recombine: int = 5
     """Stage 3's first experiment: the rank-weighted mean of the best ``recombine`` points found
     (CMA-ES's weights), before CMA-ES starts at the best point (0 or 1: none; calib.staged).
@@ -130,9 +135,12 @@ class MetaGLISSettings:
         if self.local_popsize is not None:
             check_int("local_popsize", self.local_popsize, 2)
         check_int("recombine", self.recombine, 0)
+        if self.local_method not in LOCAL_METHODS:
+            raise ConfigError(f"local_method must be one of {list(LOCAL_METHODS)}, got {self.local_method!r}")
 
 
 INITIAL_DESIGNS = ("lhs", "data", "nearest")
+LOCAL_METHODS = ("auto", "cmaes", "glis")
 
 MODEL_SETTINGS = "metaglis.json"
 """File of a model directory holding the Meta-GLIS settings calibrate runs with by default."""
@@ -153,10 +161,12 @@ def model_settings(model_dir: str | Path) -> MetaGLISSettings:
     if not path.is_file():
         return MetaGLISSettings()
     stored = json.loads(path.read_text())
-    # A model written before stage 1 had a patience ran its whole stored list, and one written
-    # before the transfer check refined whatever stage 1 found.
+    # A model written before stage 1 had a patience ran its whole stored list, one written
+    # before the transfer check refined whatever stage 1 found, and one written before
+    # local_method refined by CMA-ES.
     stored.setdefault("stored_patience", None)
     stored.setdefault("transfer_check", False)
+    stored.setdefault("local_method", "cmaes")
     return settings_from_mapping(MetaGLISSettings, stored, owner="meta-glis")
 
 
@@ -174,11 +184,12 @@ def changed_settings(base: MetaGLISSettings, changes: Mapping[str, Any]) -> Meta
 
 def covered(settings: MetaGLISSettings) -> dict[str, Any]:
     """The part of the settings a validation's bound is about (its seeds vary per plant). A
-    stored_patience of None and a transfer_check of False are how every validation before those
-    settings ran, so they are left out and their bounds still cover the same settings."""
-    before = {"stored_patience": None, "transfer_check": False}
+    stored_patience of None, a transfer_check of False and a local_method of 'cmaes' are how every
+    validation before those settings ran, so they are left out and their bounds still cover the
+    same settings."""
+    before = {"stored_patience": None, "transfer_check": False, "local_method": "cmaes"}
     return {k: v for k, v in asdict(settings).items()
-            if k != "seed" and not (k in before and v is before[k])}
+            if k != "seed" and not (k in before and v == before[k] and type(v) is type(before[k]))}
 
 
 START_FILE = "start.json"

@@ -225,8 +225,9 @@ class Calibration:
         if m.get("kind") != KIND:
             raise DataError(f"{self.run_dir} holds a {m.get('kind')!r} run, not a calibration session")
         self.manifest = m
-        # A session started before the transfer check replays without it.
-        self.settings = MetaGLISSettings(**{"transfer_check": False, **m["settings"]})
+        # A session started before the transfer check replays without it, and one started before
+        # local_method refines by CMA-ES.
+        self.settings = MetaGLISSettings(**{"transfer_check": False, "local_method": "cmaes", **m["settings"]})
         self.model_dir = Path(m["inputs"]["model_dir"])
         self.theta = None if m.get("theta") is None else np.asarray(m["theta"], dtype=float)
         self.family = resolve_family(m["problem"]["spec"])

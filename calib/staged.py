@@ -13,7 +13,8 @@ Each stage fixes what the one before cannot do:
    stored optima of nearby plants scatter around the new plant's optimum, and their mean is
    often nearer it than any of them), then CMA-ES in x started at the best point, with a small
    step: the decoder's image is a manifold, so no latent search gets below the best value on it
-   (the latent floor); a search in x does.
+   (the latent floor); a search in x does. With at most two hyperparameters GLIS in x, told
+   every experiment so far, replaces CMA-ES there (``local_method``, :data:`LOCAL_GLIS_MAX_DIM`).
 
 The rule that moves between stages (:class:`StageRule`, documented and measured by
 ``bench/staged_ablation.py``): stage 1 takes at most ``n_stored`` stored points; in
@@ -210,6 +211,37 @@ def _alternate(a: int, b: int) -> list[int]:
     return out
 
 
+LOCAL_GLIS_MAX_DIM = 2
+"""Most hyperparameters for which ``local_method='auto'`` refines with GLIS in x, not CMA-ES.
+
+In two dimensions GLIS in x has nearly converged after 20 experiments, where CMA-ES with a
+small step is still walking: on a 2-gain PI loop (models/PIMotor, 24 fresh plants, seed 3000)
+stage 3 by CMA-ES left Meta-GLIS worse than GLIS in x at 20 experiments (mean best 0.2580
+against 0.2562, interval [+0.0002, +0.0040]); by GLIS, with the stored list cut short
+(:func:`stored_patience`), it is at 0.2561 and better than GLIS in x at 5 and 10. Above two
+dimensions it is not measured; the families that were (10 to 24 hyperparameters) refine by
+CMA-ES."""
+
+
+def local_method(method: str, dim: int) -> str:
+    """Stage 3's search in x: ``method``, with 'auto' resolved by the number of hyperparameters."""
+    if method == "auto":
+        return "glis" if dim <= LOCAL_GLIS_MAX_DIM else "cmaes"
+    return method
+
+
+def stored_patience(settings: Any, dim: int) -> int | None:
+    """Stage 1's patience (``settings.stored_patience``): with ``local_method='auto'`` resolved to
+    GLIS, at most dim + 1 stored points in a row without a gain. The local GLIS is told every
+    stored point, and about dim + 1 of them fit its surrogate; the nearest plants' optima lie close
+    together (along the latent curve), so more of them teach it little (PI loop: patience 3
+    against 7 lowered the mean best at 10 experiments from 0.2588 to 0.2568)."""
+    sp = settings.stored_patience
+    if sp is not None and settings.local_method == "auto" and local_method("auto", dim) == "glis":
+        return min(sp, dim + 1)
+    return sp
+
+
 LOCAL_STEP_FLOOR = 1e-4
 """Smallest initial step of stage 3, a fraction of each variable's range."""
 
@@ -293,6 +325,8 @@ class StagedMetaGLIS(AskTellOptimizer):
         else:
             self._start = [1] * len(self._stored_x)
         self._local = None
+        self._local_told_all = False
+        self._stored_patience = stored_patience(settings, self.dim)
         self._recombination_tried = False
         self._stage = self._start[0] if self._start else 2 if "latent" in self.stages else 3
         self._latent_used = 0
@@ -315,7 +349,7 @@ class StagedMetaGLIS(AskTellOptimizer):
 
     def _advance(self) -> None:
         n = len(self.history) + len(self._pending)
-        sp = self.settings.stored_patience
+        sp = self._stored_patience
         if sp is not None and self._glis is None and "local" in self.stages and not self._spread \
                 and self._stored_stalled >= sp and 1 in self._start[n:]:
             if self._transfer_failed():
@@ -423,6 +457,19 @@ class StagedMetaGLIS(AskTellOptimizer):
         from calib.optim import make_optimizer
 
         s = self.settings
+        if local_method(s.local_method, self.dim) == "glis":
+            # Told every experiment so far, failures included, so its surrogate starts where the
+            # stages before left off; it accepts points it did not ask (the stored points that
+            # come in between local steps are told to it too).
+            X = self.history.X
+            design = {"x0": X, "n_initial": len(X)} if len(X) else {}
+            self._local = make_optimizer("glis", self.lower, self.upper, seed=self.rng, **design)
+            self._local.set_failure_value(self.history.failure_value)
+            for raw, ok in zip(self.history.raw, self.history.ok):
+                self._local.tell(self._local.ask(), Outcome(float(raw), bool(ok), "" if ok else "failed"))
+            self.local_sigma0 = None
+            self._local_told_all = True
+            return
         ok = self.history.ok
         start, step = None, s.local_step
         if ok.any():
@@ -494,6 +541,8 @@ class StagedMetaGLIS(AskTellOptimizer):
         if z is not None and (stage == 2 or self.settings.tell_stored):
             self._glis.tell(z, value)
         if stage == 3 and self._local is not None:  # None: the recombined point, told before CMA-ES starts
+            self._local.tell(x, value)
+        elif self._local_told_all:  # a local GLIS learns from the stored and latent points in between too
             self._local.tell(x, value)
         gained = good and StageRule.gained(best_before, raw, np.where(ok, self.history.raw[:-1], np.nan),
                                            self.rule.min_gain)

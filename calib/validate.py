@@ -130,6 +130,7 @@ class ValidationSettings:
         other = dict(self.meta_glis or {})
         if self.meta_glis is not None:
             other.setdefault("transfer_check", False)  # a validation started before the check had none
+            other.setdefault("local_method", "cmaes")  # ... and one before local_method refined by CMA-ES
         return MetaGLISSettings(**other, budget=self.budget, n_initial=min(self.n_initial, self.budget),
                                 initial=self.initial, transform=self.transform, delta=self.delta_glis,
                                 rbf_epsilon=self.rbf_epsilon, seed=seed, stages=self.stages)

@@ -319,3 +319,80 @@ def test_settings_written_before_the_transfer_check_run_without_it(tmp_path):
                              rbf_epsilon=0.5, stages="stored+local", meta_glis={"n_stored": 5})
     assert old.calibration().transfer_check is False
     assert "transfer_check" not in covered(old.calibration()) and covered(MetaGLISSettings())["transfer_check"] is True
+
+
+def test_settings_written_before_local_method_refine_by_cmaes(tmp_path):
+    import json
+
+    from calib.calibrate import covered, model_settings
+    from calib.validate import ValidationSettings
+
+    (tmp_path / "metaglis.json").write_text(json.dumps({"n_stored": 5}))
+    assert model_settings(tmp_path).local_method == "cmaes" and MetaGLISSettings().local_method == "auto"
+    old = ValidationSettings(plants=3, budget=10, n_initial=3, initial="data", transform="log", delta_glis=0.5,
+                             rbf_epsilon=0.5, stages="stored+local", meta_glis={"n_stored": 5})
+    assert old.calibration().local_method == "cmaes"
+    assert "local_method" not in covered(old.calibration()) and covered(MetaGLISSettings())["local_method"] == "auto"
+    with pytest.raises(ConfigError, match="local_method must be one of"):
+        MetaGLISSettings(local_method="bfgs")
+
+
+C2 = np.array([0.62, 0.33])
+
+
+def objective2(x: np.ndarray) -> float:
+    return float(np.sum((np.asarray(x) - C2) ** 2))
+
+
+@pytest.fixture(scope="module")
+def embedding2() -> PCAEmbedding:
+    """z in [0, 1] -> (z, 0.5) on [0, 1]^2: a latent line off c2 (floor 0.0289)."""
+    emb = PCAEmbedding(PCASettings(latent_dim=1))
+    emb.x_space_ = Space.box(["kp", "ki"], np.zeros(2), np.ones(2))
+    emb.mean_ = np.array([0.5, 0.5])
+    emb.components_ = np.array([[1.0], [0.0]])
+    emb.score_min_, emb.score_max_ = np.array([-0.5]), np.array([0.5])
+    return emb
+
+
+@pytest.fixture(scope="module")
+def stored2() -> StoredOptima:
+    thetas = np.linspace(0.0, 1.0, 8)[:, None]
+    offsets = np.array([[0.2, -0.2], [-0.15, 0.25]])
+    best = np.array([np.clip(C2 + (0.5 + abs(t - 0.5)) * offsets[i % 2], 0, 1) for i, t in enumerate(thetas[:, 0])])
+    return StoredOptima(thetas, best[None], Space.box(["t"], [0.0], [1.0]))
+
+
+def test_two_hyperparameters_refine_with_glis_told_every_experiment(embedding2, stored2):
+    """local_method 'auto' with two hyperparameters: after dim + 1 = 3 stored points in a row without
+    a gain (not stored_patience's 7) stage 3 is GLIS in x, told every experiment, the stored points
+    that come in between included; it goes far below where CMA-ES with its small step gets."""
+    from calib.optim.glis import GLIS
+    from calib.staged import stored_patience
+
+    s = settings(stages="stored+local", budget=20, n_stored=8, stored_patience=7, recombine=0)
+    theta = np.array([0.5])
+    assert stored_patience(s, 2) == 3 and stored_patience(s, 3) == 7
+    assert stored_patience(replace(s, local_method="glis"), 2) == 7  # asked for by name: the patience as given
+    opt = StagedMetaGLIS(embedding2, s, stored2, theta)
+    res = run(opt, objective2, s.budget)
+    stages = list(stages_of(res))
+    first3 = stages.index(3)
+    # Stage 3 began once 3 stored points in a row had brought no gain.
+    best = np.minimum.accumulate(res.raw[:first3])
+    assert (best[first3 - 3:] == best[first3 - 4]).all() and first3 < 7
+    assert isinstance(opt._local, GLIS) and len(opt._local.history) == len(res.raw) and 1 in stages[first3:]
+    np.testing.assert_array_equal(opt._local.history.X, res.X)
+    cma = StagedMetaGLIS(embedding2, replace(s, local_method="cmaes"), stored2, theta)
+    by_cma = run(cma, objective2, s.budget)
+    assert not isinstance(cma._local, GLIS) and stages_of(by_cma)[:8].tolist().count(1) > first3
+    assert res.raw.min() < 1e-3 < by_cma.raw.min()
+
+
+def test_more_than_two_hyperparameters_keep_cmaes(embedding, stored):
+    """'auto' with three hyperparameters is the CMA-ES run, point for point."""
+    s = settings(stages="stored+local", budget=25, n_stored=6, stored_patience=2)
+    auto = run(StagedMetaGLIS(embedding, s, stored, np.array([0.5])), objective, s.budget)
+    cma = run(StagedMetaGLIS(embedding, replace(s, local_method="cmaes"), stored, np.array([0.5])), objective, s.budget)
+    np.testing.assert_array_equal(auto.X, cma.X)
+    assert 3 in stages_of(auto)
