@@ -102,8 +102,8 @@ class MetaGLISSettings:
     local_method: str = "auto"
     """Stage 3's search in x after the recombined point: 'cmaes' (from the best point, with the
     small step above), 'glis' (GLIS over the whole box, told every experiment so far), or
-    'auto': 'glis' for at most two hyperparameters (calib.staged.LOCAL_GLIS_MAX_DIM), where it
-    also cuts ``stored_patience`` to dim + 1, else 'cmaes'."""
+    'auto': 'glis' for at most two hyperparameters (calib.staged.LOCAL_GLIS_MAX_DIM), else
+    'cmaes'."""
     recombine: int = 5
     """Stage 3's first experiment: the rank-weighted mean of the best ``recombine`` points found
     (CMA-ES's weights), before CMA-ES starts at the best point (0 or 1: none; calib.staged).

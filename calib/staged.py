@@ -215,12 +215,13 @@ LOCAL_GLIS_MAX_DIM = 2
 """Most hyperparameters for which ``local_method='auto'`` refines with GLIS in x, not CMA-ES.
 
 In two dimensions GLIS in x has nearly converged after 20 experiments, where CMA-ES with a
-small step is still walking: on a 2-gain PI loop (models/PIMotor, 24 fresh plants, seed 3000)
-stage 3 by CMA-ES left Meta-GLIS worse than GLIS in x at 20 experiments (mean best 0.2580
-against 0.2562, interval [+0.0002, +0.0040]); by GLIS, with the stored list cut short
-(:func:`stored_patience`), it is at 0.2561 and better than GLIS in x at 5 and 10. Above two
-dimensions it is not measured; the families that were (10 to 24 hyperparameters) refine by
-CMA-ES."""
+small step may still be walking towards an optimum far from the stored ones. On a 2-gain PI
+loop (models/PIMotor, 12 benchmark plants) stage 3 by CMA-ES left Meta-GLIS worse than GLIS in
+x at 20 experiments (mean best 0.2633 against 0.2613); by GLIS it is at 0.2616, undecided. It
+is a trade, not a free gain: where the stored optima are converged and the valley narrow
+(Rosenbrock, n = 2) GLIS ends a little above CMA-ES on 21 of 24 plants (mean +0.014 on 119.5),
+both tied with the stored optima; at n = 3 it is worse than CMA-ES on 18 of 24 and so is not
+used there (bench notes in the README)."""
 
 
 def local_method(method: str, dim: int) -> str:
@@ -228,18 +229,6 @@ def local_method(method: str, dim: int) -> str:
     if method == "auto":
         return "glis" if dim <= LOCAL_GLIS_MAX_DIM else "cmaes"
     return method
-
-
-def stored_patience(settings: Any, dim: int) -> int | None:
-    """Stage 1's patience (``settings.stored_patience``): with ``local_method='auto'`` resolved to
-    GLIS, at most dim + 1 stored points in a row without a gain. The local GLIS is told every
-    stored point, and about dim + 1 of them fit its surrogate; the nearest plants' optima lie close
-    together (along the latent curve), so more of them teach it little (PI loop: patience 3
-    against 7 lowered the mean best at 10 experiments from 0.2588 to 0.2568)."""
-    sp = settings.stored_patience
-    if sp is not None and settings.local_method == "auto" and local_method("auto", dim) == "glis":
-        return min(sp, dim + 1)
-    return sp
 
 
 LOCAL_STEP_FLOOR = 1e-4
@@ -326,7 +315,6 @@ class StagedMetaGLIS(AskTellOptimizer):
             self._start = [1] * len(self._stored_x)
         self._local = None
         self._local_told_all = False
-        self._stored_patience = stored_patience(settings, self.dim)
         self._recombination_tried = False
         self._stage = self._start[0] if self._start else 2 if "latent" in self.stages else 3
         self._latent_used = 0
@@ -349,7 +337,7 @@ class StagedMetaGLIS(AskTellOptimizer):
 
     def _advance(self) -> None:
         n = len(self.history) + len(self._pending)
-        sp = self._stored_patience
+        sp = self.settings.stored_patience
         if sp is not None and self._glis is None and "local" in self.stages and not self._spread \
                 and self._stored_stalled >= sp and 1 in self._start[n:]:
             if self._transfer_failed():

@@ -364,28 +364,24 @@ def stored2() -> StoredOptima:
 
 
 def test_two_hyperparameters_refine_with_glis_told_every_experiment(embedding2, stored2):
-    """local_method 'auto' with two hyperparameters: after dim + 1 = 3 stored points in a row without
-    a gain (not stored_patience's 7) stage 3 is GLIS in x, told every experiment, the stored points
-    that come in between included; it goes far below where CMA-ES with its small step gets."""
+    """local_method 'auto' with two hyperparameters: stage 3 is GLIS in x, told every experiment,
+    the stored points that come in between local steps included; it goes far below where CMA-ES
+    with its small step gets."""
     from calib.optim.glis import GLIS
-    from calib.staged import stored_patience
 
-    s = settings(stages="stored+local", budget=20, n_stored=8, stored_patience=7, recombine=0)
+    s = settings(stages="stored+local", budget=20, n_stored=8, stored_patience=3, recombine=0)
     theta = np.array([0.5])
-    assert stored_patience(s, 2) == 3 and stored_patience(s, 3) == 7
-    assert stored_patience(replace(s, local_method="glis"), 2) == 7  # asked for by name: the patience as given
     opt = StagedMetaGLIS(embedding2, s, stored2, theta)
     res = run(opt, objective2, s.budget)
     stages = list(stages_of(res))
     first3 = stages.index(3)
-    # Stage 3 began once 3 stored points in a row had brought no gain.
-    best = np.minimum.accumulate(res.raw[:first3])
-    assert (best[first3 - 3:] == best[first3 - 4]).all() and first3 < 7
-    assert isinstance(opt._local, GLIS) and len(opt._local.history) == len(res.raw) and 1 in stages[first3:]
+    assert isinstance(opt._local, GLIS) and 1 in stages[first3:]
     np.testing.assert_array_equal(opt._local.history.X, res.X)
+    np.testing.assert_array_equal(opt._local.history.raw, res.raw)
     cma = StagedMetaGLIS(embedding2, replace(s, local_method="cmaes"), stored2, theta)
     by_cma = run(cma, objective2, s.budget)
-    assert not isinstance(cma._local, GLIS) and stages_of(by_cma)[:8].tolist().count(1) > first3
+    assert not isinstance(cma._local, GLIS)
+    np.testing.assert_array_equal(by_cma.X[:first3], res.X[:first3])  # the same stage 1
     assert res.raw.min() < 1e-3 < by_cma.raw.min()
 
 
