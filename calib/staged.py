@@ -219,9 +219,9 @@ small step may still be walking towards an optimum far from the stored ones. On 
 loop (models/PIMotor, 12 benchmark plants) stage 3 by CMA-ES left Meta-GLIS worse than GLIS in
 x at 20 experiments (mean best 0.2633 against 0.2613); by GLIS it is at 0.2616, undecided. It
 is a trade, not a free gain: where the stored optima are converged and the valley narrow
-(Rosenbrock, n = 2) GLIS ends a little above CMA-ES on 21 of 24 plants (mean +0.014 on 119.5),
-both tied with the stored optima; at n = 3 it is worse than CMA-ES on 18 of 24 and so is not
-used there (bench notes in the README)."""
+(Rosenbrock, n = 2) GLIS ends a little above CMA-ES on 21 of 24 plants (mean +0.014 on
+119.5), both undecided against the stored optima; at n = 3 it is worse than CMA-ES on 18 of 24,
+so it is not used there (README, "Few hyperparameters")."""
 
 
 def local_method(method: str, dim: int) -> str:
