@@ -26,7 +26,7 @@ def calibrate(
     delta: Annotated[Optional[float], typer.Option(help="GLIS exploration weight (default: the model's).")] = None,
     rbf_epsilon: Annotated[Optional[float], typer.Option(help="GLIS RBF shape parameter (default: the model's).")] = None,
     seed: Annotated[Optional[int], typer.Option(min=0, help="Seed of Meta-GLIS's initial design and search (default: the model's).")] = None,
-    stages: Annotated[Optional[str], typer.Option(help="What Meta-GLIS runs, '+'-joined in this order: stored (the exact optima of the training plants nearest in theta), latent (GLIS in the latent space), local (CMA-ES in x from the best point); 'latent' alone is the unstaged Meta-GLIS; default: the model's (the start calib train chose: stored+local or latent).")] = None,
+    stages: Annotated[Optional[str], typer.Option(help="What Meta-GLIS runs, '+'-joined in this order: stored (the exact optima of the training plants nearest in theta), latent (GLIS in the latent space), local (a search in x from the best point: CMA-ES, or GLIS with at most two hyperparameters); 'latent' alone is the unstaged Meta-GLIS; default: the model's (the start calib train chose: stored+local or latent).")] = None,
     experiment_seed: Annotated[int, typer.Option(min=0, help="Seed of the experiments' noise (same for every evaluation).")] = 0,
     external: Annotated[bool, typer.Option("--external", help="Start a session for experiments calib does not run (a real machine): `calib ask OUT` gives each point, `calib tell OUT` records its result. Theta is optional.")] = False,
 ) -> None:
