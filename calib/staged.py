@@ -218,10 +218,12 @@ In two dimensions GLIS in x has nearly converged after 20 experiments, where CMA
 small step may still be walking towards an optimum far from the stored ones. On a 2-gain PI
 loop (models/PIMotor, 12 benchmark plants) stage 3 by CMA-ES left Meta-GLIS worse than GLIS in
 x at 20 experiments (mean best 0.2633 against 0.2613); by GLIS it is at 0.2616, undecided. It
-is a trade, not a free gain: where the stored optima are converged and the valley narrow
-(Rosenbrock, n = 2) GLIS ends a little above CMA-ES on 21 of 24 plants (mean +0.014 on
-119.5), both undecided against the stored optima; at n = 3 it is worse than CMA-ES on 18 of 24,
-so it is not used there (README, "Few hyperparameters")."""
+is a trade, not a free gain: GLIS wins big on the plants whose optimum is far from the stored
+ones and ends a little above CMA-ES on most others. Where that is all there is (Rosenbrock n = 2,
+converged stored optima: +0.014 on 119.5, 21 of 24 plants; the smooth curved family n = 2 with
+stages forced to 'stored+local': +0.002 on 1.0, 19 of 24) both stay undecided against the
+stored optima or the model chose the latent search anyway. At n = 3 GLIS is worse than CMA-ES on
+Rosenbrock (18 of 24 plants) and so is not used there (README, "Few hyperparameters")."""
 
 
 def local_method(method: str, dim: int) -> str:
