@@ -316,7 +316,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         else:
             self._start = [1] * len(self._stored_x)
         self._local = None
-        self._local_told_all = False
+        self._local_glis = local_method(settings.local_method, self.dim) == "glis"
         self._recombination_tried = False
         self._stage = self._start[0] if self._start else 2 if "latent" in self.stages else 3
         self._latent_used = 0
@@ -411,15 +411,19 @@ class StagedMetaGLIS(AskTellOptimizer):
         zs, design = self._latent_start(self._stored_x[:self._next_stored], stored, theta, design)
         self._glis = self._new_glis(np.vstack([zs, design]), len(zs), glis_options)
         self._glis.set_failure_value(self.history.failure_value)
-        raw, ok = self.history.raw, self.history.ok
-        for i in range(len(zs)):  # as stage 1 would have told them with a latent stage
-            self._glis.tell(np.asarray(self._glis.ask(), dtype=float),
-                            Outcome(float(raw[i]), bool(ok[i]), "" if ok[i] else "failed"))
+        self._tell_design(self._glis, len(zs))  # as stage 1 would have told them with a latent stage
         self.stages = ("stored", "latent", "local")
         self._start = self._start[:n]
         self.rule = replace(self.rule, n_stored=n)
         self._stage, self._stalled, self._latent_used = 2, 0, 0
         self.fell_back = n
+
+    def _tell_design(self, opt: AskTellOptimizer, n: int) -> None:
+        """Tell ``opt`` the values of the first ``n`` experiments, asking its initial design in
+        order: their points (or their encodings), so the asks are those experiments."""
+        raw, ok = self.history.raw, self.history.ok
+        for i in range(n):
+            opt.tell(np.asarray(opt.ask(), dtype=float), Outcome(float(raw[i]), bool(ok[i]), "" if ok[i] else "failed"))
 
     def _after_stop(self) -> int:
         """After stage 1 stopped early: local steps, with the next stored point after 1, 2, 4, ...
@@ -447,7 +451,7 @@ class StagedMetaGLIS(AskTellOptimizer):
         from calib.optim import make_optimizer
 
         s = self.settings
-        if local_method(s.local_method, self.dim) == "glis":
+        if self._local_glis:
             # Told every experiment so far, failures included, so its surrogate starts where the
             # stages before left off; it accepts points it did not ask (the stored points that
             # come in between local steps are told to it too).
@@ -455,10 +459,7 @@ class StagedMetaGLIS(AskTellOptimizer):
             design = {"x0": X, "n_initial": len(X)} if len(X) else {}
             self._local = make_optimizer("glis", self.lower, self.upper, seed=self.rng, **design)
             self._local.set_failure_value(self.history.failure_value)
-            for raw, ok in zip(self.history.raw, self.history.ok):
-                self._local.tell(self._local.ask(), Outcome(float(raw), bool(ok), "" if ok else "failed"))
-            self.local_sigma0 = None
-            self._local_told_all = True
+            self._tell_design(self._local, len(X))
             return
         ok = self.history.ok
         start, step = None, s.local_step
@@ -532,7 +533,7 @@ class StagedMetaGLIS(AskTellOptimizer):
             self._glis.tell(z, value)
         if stage == 3 and self._local is not None:  # None: the recombined point, told before CMA-ES starts
             self._local.tell(x, value)
-        elif self._local_told_all:  # a local GLIS learns from the stored and latent points in between too
+        elif self._local_glis and self._local is not None:  # it learns from the stored and latent points in between too
             self._local.tell(x, value)
         gained = good and StageRule.gained(best_before, raw, np.where(ok, self.history.raw[:-1], np.nan),
                                            self.rule.min_gain)
