@@ -217,7 +217,8 @@ LOCAL_GLIS_MAX_DIM = 2
 In two dimensions GLIS in x has nearly converged after 20 experiments, where CMA-ES with a
 small step may still be walking towards an optimum far from the stored ones. On a 2-gain PI
 loop (models/PIMotor, 12 benchmark plants) stage 3 by CMA-ES left Meta-GLIS worse than GLIS in
-x at 20 experiments (mean best 0.2633 against 0.2613); by GLIS it is at 0.2616, undecided. It
+x at 20 experiments (mean best 0.2633 against 0.2613); by GLIS it is at 0.2616, undecided (a PI
+loop as a user's factory, bench/pi_factory.py: worse, 0.0093 against 0.0090, then undecided). It
 is a trade, not a free gain: GLIS wins big on the plants whose optimum is far from the stored
 ones and ends a little above CMA-ES on most others. Where that is all there is (Rosenbrock n = 2,
 converged stored optima: +0.014 on 119.5, 21 of 24 plants; the smooth curved family n = 2 with
