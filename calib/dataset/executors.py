@@ -35,6 +35,8 @@ THREAD_ENV = {
 
 TICK = 1.0
 """Seconds between progress ticks while no plant finishes."""
+STOP_GRACE = 5.0
+"""Seconds a stopped run waits for each terminated worker (then kills it) and for the pool's manager thread."""
 
 PRELOAD = ["calib.dataset.task", "calib.problems", "numpy", "pandas", "pyarrow.parquet", "scipy.optimize"]
 """Modules the local pool's fork server imports once for all its workers."""
@@ -198,9 +200,19 @@ class LocalExecutor:
             except BaseException:
                 # Interrupted or failed: stop the plants in flight now rather than let them run on.
                 processes = list(getattr(pool, "_processes", {}).values())
+                manager = getattr(pool, "_executor_manager_thread", None)
                 pool.shutdown(wait=False, cancel_futures=True)
                 for process in processes:
                     process.terminate()
+                # Let the pool's manager thread finish before the error goes up: left running, it
+                # closes its wake-up pipe while the interpreter's exit hook writes to it, and a
+                # one-line error gains an EBADF traceback (Python 3.11's _python_exit race).
+                for process in processes:
+                    process.join(STOP_GRACE)
+                    if process.is_alive():
+                        process.kill()
+                if manager is not None:
+                    manager.join(STOP_GRACE)
                 raise
             else:
                 pool.shutdown(wait=True)
